@@ -1,0 +1,38 @@
+# hydrarc — the two set-up commands of the README are `make demo` and `make test`.
+# Both create .venv and install the project (with its test and plot extras) on first use.
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test test-fast vcan-test vm-deps bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test,plot]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m hydrarc.demo
+
+# The whole suite, the SocketCAN/vcan0 tests included (they need the VM packages, see vm-deps).
+test: $(STAMP) vm-deps
+	$(PY) -m pytest -q
+
+# Everything but the vcan0 stage.
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m 'not vcan'
+
+vcan-test: $(STAMP) vm-deps
+	$(PY) -m pytest -q -m vcan
+
+vm-deps: $(STAMP)
+	./scripts/install-vm-deps
+
+bench: $(STAMP)
+	$(PY) benchmarks/emulator_rtf.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache build *.egg-info

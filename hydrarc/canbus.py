@@ -1,0 +1,53 @@
+"""Opening a python-can bus with every argument explicit.
+
+``can.Bus`` otherwise merges ``CAN_INTERFACE``/``CAN_CHANNEL``/``CAN_BITRATE`` and
+``~/.canrc``/``/etc/can.conf`` into its arguments, so a rig PC's stray settings could silently
+redirect hydrarc to another interface. :func:`open_bus` passes ``ignore_config=True`` and every
+argument that matters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import can
+
+from hydrarc.config import spec
+
+__all__ = ["BusConfig", "open_bus", "BusOpenError"]
+
+
+class BusOpenError(RuntimeError):
+    """The bus could not be opened; the message is one line naming interface and channel."""
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """Which CAN bus to use (``bus:`` section of the emulator and daemon configs)."""
+
+    interface: str = "socketcan"  #: any python-can interface; tests use ``virtual``
+    channel: str = "vcan0"
+    bitrate: int = spec(1_000_000, gt=0, doc="nominal bit rate [bit/s]; socketcan ignores it (set with ip link)")
+    receive_own_messages: bool = False
+
+
+def open_bus(cfg: BusConfig, can_filters: Sequence[dict] | None = None) -> can.BusABC:
+    """Open ``cfg``'s bus with explicit arguments; ``can_filters`` go to the kernel where possible.
+
+    Raises :class:`BusOpenError` with a one-line reason.
+    """
+    kwargs: dict = {
+        "interface": cfg.interface,
+        "channel": cfg.channel,
+        "receive_own_messages": cfg.receive_own_messages,
+        "can_filters": list(can_filters) if can_filters else None,
+        "ignore_config": True,
+        "fd": False,
+    }
+    if cfg.interface not in ("socketcan", "virtual"):
+        kwargs["bitrate"] = cfg.bitrate
+    try:
+        return can.Bus(**kwargs)
+    except (OSError, can.CanError, ValueError, ImportError, NotImplementedError) as exc:
+        raise BusOpenError(f"cannot open CAN bus {cfg.interface}/{cfg.channel}: {exc}") from None
