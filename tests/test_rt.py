@@ -6,9 +6,11 @@ import gc
 import json
 import logging
 import os
+import resource
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -255,6 +257,25 @@ def test_unprivileged_user_with_the_units_limits_gets_both():
 def test_unprivileged_user_with_a_finite_memlock_limit_locks_current_pages_only():
     r = _run_as_nobody(["--rtprio=0:0", "--memlock=1073741824:1073741824"])
     assert r["lock"] == "current" and len(r["warnings"]) == 2
+
+
+def test_the_units_capabilities_suffice_without_any_limits():
+    """An unprivileged user holding only the unit's AmbientCapabilities, with no_new_privs and
+    RLIMIT_RTPRIO 0 / RLIMIT_MEMLOCK 8 MiB, gets SCHED_FIFO and a full mlockall."""
+    unit = (Path(__file__).resolve().parent.parent / "config" / "hydrarcd.service").read_text()
+    caps_line, = [ln for ln in unit.splitlines() if ln.startswith("AmbientCapabilities=")]
+    caps = ",".join("+" + c.removeprefix("CAP_").lower() for c in caps_line.split("=", 1)[1].split())
+    if os.geteuid() != 0 or not shutil.which("setpriv"):
+        pytest.skip("needs root with setpriv to run as an unprivileged user with capabilities")
+    cmd = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", f"--inh-caps=-all,{caps}",
+           f"--ambient-caps={caps}", f"--bounding-set=-all,{caps}", "--no-new-privs",
+           sys.executable, "-c", AS_NOBODY]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd="/",
+                         preexec_fn=lambda: (resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0)),
+                                             resource.setrlimit(resource.RLIMIT_MEMLOCK, (2**23, 2**23))))
+    if out.returncode != 0:
+        pytest.skip(f"cannot drop privileges here: {out.stderr.strip().splitlines()[-1:]}")
+    assert json.loads(out.stdout) == {"fifo": 1, "lock": "current+future", "warnings": []}
 
 
 # -- logging -----------------------------------------------------------------------------------

@@ -199,3 +199,95 @@ def test_from_environment_can_unset_the_variables(path_socket):
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["1.5", "False", "False"]
     assert received(sock) == [b"READY=1"]
+
+
+# -- the systemd units that use these notifications ------------------------------------------
+
+import re
+import shutil
+from pathlib import Path
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+UNITS = ("hydrarcd.service", "hydrarcd@.service")
+
+
+def unit_settings(name: str) -> dict[str, list[str]]:
+    """``Section.Key`` -> values (in order) of a unit file; comments and blank lines skipped."""
+    out: dict[str, list[str]] = {}
+    section = ""
+    for raw in (CONFIG_DIR / name).read_text().splitlines():
+        line = raw.strip()
+        if not line or line.startswith(("#", ";")):
+            continue
+        if line.startswith("["):
+            section = line.strip("[]")
+            continue
+        key, _, value = line.partition("=")
+        out.setdefault(f"{section}.{key.strip()}", []).append(value.strip())
+    return out
+
+
+@pytest.mark.parametrize("name", UNITS)
+def test_unit_has_the_service_contract(name):
+    s = unit_settings(name)
+    one = {k: v[-1] for k, v in s.items()}
+    assert one["Service.Type"] == "notify" and one["Service.NotifyAccess"] == "main"
+    assert one["Service.Restart"] == "on-failure"
+    assert one["Service.KillSignal"] == "SIGTERM"
+    watchdog_s = float(one["Service.WatchdogSec"].rstrip("s"))
+    stop_s = float(one["Service.TimeoutStopSec"].rstrip("s"))
+    assert 0 < watchdog_s <= 5 and 0 < stop_s <= 5
+    assert one["Service.DynamicUser"] == "yes" or one.get("Service.User") == "hydrarc"
+    for key, value in [("NoNewPrivileges", "yes"), ("ProtectSystem", "strict"), ("ProtectHome", "yes"),
+                       ("PrivateTmp", "yes")]:
+        assert one[f"Service.{key}"] == value, key
+    assert set(one["Service.RestrictAddressFamilies"].split()) == {"AF_CAN", "AF_UNIX", "AF_NETLINK"}
+    caps = {"CAP_SYS_NICE", "CAP_IPC_LOCK"}
+    assert set(one["Service.CapabilityBoundingSet"].split()) == caps
+    assert set(one["Service.AmbientCapabilities"].split()) == caps
+    assert int(one["Service.LimitRTPRIO"]) >= 1 and one["Service.LimitMEMLOCK"] == "infinity"
+    assert one.get("Service.RestrictRealtime", "no") == "no"    # it would forbid SCHED_FIFO
+    assert "--config /etc/hydrarc/" in one["Service.ExecStart"]
+
+
+def test_template_differs_from_the_single_unit_only_by_the_instance():
+    single, template = (unit_settings(n) for n in UNITS)
+    assert template.pop("Service.ExecStart") == [single.pop("Service.ExecStart")[0].replace("daemon.yaml", "%i.yaml")]
+    assert "%i" in template.pop("Unit.Description")[0]
+    single.pop("Unit.Description")
+    assert template == single
+
+
+def _verifiable_copy(tmp_path: Path, name: str) -> Path:
+    """The unit with ExecStart pointing to an executable that exists here (verify checks it)."""
+    text = (CONFIG_DIR / name).read_text()
+    text = re.sub(r"^ExecStart=\S+", f"ExecStart={sys.executable}", text, flags=re.M)
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("name, instance", [("hydrarcd.service", "hydrarcd.service"),
+                                            ("hydrarcd@.service", "hydrarcd@axis1.service")])
+def test_systemd_analyze_verify_finds_nothing(tmp_path, name, instance):
+    tool = shutil.which("systemd-analyze")
+    if tool is None:
+        pytest.skip("systemd-analyze not installed (apt install systemd)")
+    _verifiable_copy(tmp_path, name)
+    out = subprocess.run([tool, "verify", "--man=no", str(tmp_path / instance)],
+                         capture_output=True, text=True, timeout=60)
+    # verify exits 0 even for unknown keys; its warnings go to stderr, so both must be clean
+    assert out.returncode == 0 and out.stderr.strip() == "", out.stderr
+
+
+def test_systemd_analyze_security_exposure_is_low(tmp_path):
+    tool = shutil.which("systemd-analyze")
+    if tool is None:
+        pytest.skip("systemd-analyze not installed (apt install systemd)")
+    path = _verifiable_copy(tmp_path, "hydrarcd.service")
+    out = subprocess.run([tool, "security", "--offline=yes", "--no-pager", str(path)],
+                         capture_output=True, text=True, timeout=60)
+    found = re.search(r"Overall exposure level for \S+: ([0-9.]+)", out.stdout + out.stderr)
+    if found is None:
+        pytest.skip(f"systemd-analyze security --offline unsupported here: {out.stderr.strip()[:120]}")
+    assert float(found.group(1)) <= 2.0
