@@ -1,0 +1,437 @@
+"""The bus contract: ``hydrarc.dbc`` parsed once, with precompiled per-message codecs.
+
+Start-up code loads the contract and takes the codecs it needs; the 1 kHz loop then calls only
+:meth:`MessageCodec.encode` / :meth:`MessageCodec.decode` (a few microseconds, integer shifts and
+masks precompiled from the cantools signal definitions, no lookup by name)::
+
+    contract = load_contract()                    # the packaged dbc/hydrarc.dbc
+    enc = contract.message("ENCODER")             # start-up only
+    i_pos = enc.index("ENCODER_Position")
+    data = enc.encode(values, counter)            # values in enc.signal_names order
+    position_m = enc.decode(data)[i_pos]
+
+Physical values are in the DBC's units, which are SI (m, m/s, Pa, A, s). The enumerations of the
+DBC's value tables are mirrored as :class:`enum.IntEnum` classes here (:class:`DaemonState`,
+:class:`FaultCode`, ...); :func:`load_contract` refuses a DBC whose tables differ from them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import IntEnum, IntFlag
+from importlib import resources
+from pathlib import Path
+from typing import Mapping, Sequence
+
+from hydrarc.dbc.e2e import COUNTER_INVALID, CRC8_XOR_OUT, _TABLE, data_id_crc_state
+
+__all__ = [
+    "DEFAULT_DBC_PATH", "ContractError", "Contract", "MessageCodec", "SignalSpec", "load_contract",
+    "ValveState", "DaemonState", "OperatorCommand", "TrajectoryId", "ControllerId", "FaultCode",
+    "NodeState", "ValveFaultBit", "ENUM_SIGNALS",
+]
+
+DEFAULT_DBC_PATH: Path = Path(str(resources.files("hydrarc.dbc").joinpath("hydrarc.dbc")))
+
+
+class ContractError(ValueError):
+    """The DBC cannot be used; one line: ``<file>: <problem>``."""
+
+
+# ---------------------------------------------------------------------------------------------
+# The DBC's value tables as Python enumerations (checked against the file at load).
+
+class ValveState(IntEnum):
+    """VALVE_STATUS_State: the valve driver's state (docs/interfaces.md, valve driver semantics)."""
+
+    INIT = 0
+    DISABLED = 1
+    ENABLED = 2
+    FAILSAFE = 3
+    FAULT = 4
+
+
+class DaemonState(IntEnum):
+    """TELEM_STATUS_State: the supervisor state of hydrarcd."""
+
+    INIT = 0
+    WAIT_SENSORS = 1
+    READY = 2
+    TRACKING = 3
+    SAFE = 4
+
+
+class OperatorCommand(IntEnum):
+    """OPERATOR_CMD_Command."""
+
+    NONE = 0
+    ENABLE = 1
+    DISABLE = 2
+    RESET = 3
+    TRAJECTORY = 4
+    TARGET = 5
+
+
+class TrajectoryId(IntEnum):
+    """OPERATOR_CMD_Trajectory and TELEM_STATUS_Trajectory."""
+
+    HOLD = 0
+    SINE = 1
+    FAST_SINE = 2
+    POINT_TO_POINT = 3
+
+
+class ControllerId(IntEnum):
+    """TELEM_STATUS_Controller."""
+
+    ARCD = 0
+    ARCS = 1
+    DRC = 2
+    BASELINE = 3
+
+
+class FaultCode(IntEnum):
+    """TELEM_STATUS_FaultCode: the first fault the supervisor latched."""
+
+    NONE = 0
+    ENCODER_TIMEOUT = 1        #: no valid ENCODER frame within the sensor timeout
+    PRESSURE_TIMEOUT = 2       #: no valid PRESSURE frame within the sensor timeout
+    VALVE_STATUS_TIMEOUT = 3   #: no valid VALVE_STATUS frame within its timeout
+    E2E_BUDGET = 4             #: more E2E rejections in the sliding window than the budget
+    VALVE_FAULT = 5            #: the valve driver reports FAULT
+    VALVE_FAILSAFE = 6         #: the valve driver fell to FAILSAFE on its own
+    POSITION_LIMIT = 7         #: position outside the soft limits
+    PRESSURE_LIMIT = 8         #: a pressure outside its limits
+    NONFINITE_OUTPUT = 9       #: the controller produced NaN or infinity
+    WATCHDOG = 10              #: the control loop missed its watchdog
+    OPERATOR_DISABLE = 11      #: the operator commanded DISABLE
+    SENSOR_FAULT = 12          #: a sensor node set its Fault flag
+    SHUTDOWN = 13              #: the daemon is stopping (end of --duration, SIGTERM)
+    INTERNAL_ERROR = 14        #: an unexpected error in the daemon
+
+
+class NodeState(IntEnum):
+    """HB_<NODE>_NodeState."""
+
+    INIT = 0
+    RUNNING = 1
+    FAULT = 2
+    STOPPING = 3
+
+
+class ValveFaultBit(IntFlag):
+    """VALVE_STATUS_FaultBits (bit meanings from the signal's DBC comment)."""
+
+    COMMAND_TIMEOUT = 1 << 0
+    COMMAND_CRC = 1 << 1
+    COMMAND_COUNTER = 1 << 2
+    FAILSAFE_REQUESTED = 1 << 3
+    OVER_CURRENT = 1 << 4
+    SPOOL_DEVIATION = 1 << 5
+    COMMAND_DLC = 1 << 6
+    DRIVER_INTERNAL = 1 << 7
+
+
+#: Signals whose DBC value table must equal a Python enumeration.
+ENUM_SIGNALS: dict[str, type[IntEnum]] = {
+    "VALVE_STATUS_State": ValveState,
+    "OPERATOR_CMD_Command": OperatorCommand,
+    "OPERATOR_CMD_Trajectory": TrajectoryId,
+    "TELEM_STATUS_State": DaemonState,
+    "TELEM_STATUS_Controller": ControllerId,
+    "TELEM_STATUS_Trajectory": TrajectoryId,
+    "TELEM_STATUS_FaultCode": FaultCode,
+    "HB_HYDRARCD_NodeState": NodeState,
+    "HB_ENCODER_NodeState": NodeState,
+    "HB_PRESSURE_NODE_NodeState": NodeState,
+    "HB_VALVE_DRIVER_NodeState": NodeState,
+}
+
+
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """One signal as the codec uses it (little-endian, so ``start_bit`` is the LSB's position).
+
+    ``physical = raw * scale + offset``; ``raw_min .. raw_max`` is the DBC's ``[min|max]`` in raw
+    units (inside the bit field's range).
+    """
+
+    name: str
+    start_bit: int
+    length: int
+    is_signed: bool
+    scale: float
+    offset: float
+    minimum: float
+    maximum: float
+    raw_min: int
+    raw_max: int
+    unit: str
+    comment: str
+    choices: Mapping[int, str] = field(default_factory=dict)
+
+    @property
+    def is_integer(self) -> bool:
+        """True when the physical value is the raw integer (scale 1, offset 0): decoded as ``int``."""
+        return self.scale == 1 and self.offset == 0
+
+
+class MessageCodec:
+    """Precompiled encoder/decoder of one message.
+
+    Attributes: ``name``, ``frame_id``, ``dlc`` (bytes, exact), ``cycle_time_s`` (``None`` for an
+    event message), ``senders``, ``receivers``, ``signal_names`` (DBC order), ``signals``
+    (:class:`SignalSpec` in the same order), ``crc_index``, ``counter_index``.
+    """
+
+    __slots__ = ("name", "frame_id", "dlc", "cycle_time_s", "senders", "receivers", "comment",
+                 "signal_names", "signals", "crc_index", "counter_index", "_index", "_enc",
+                 "_dec", "_crc_state")
+
+    def __init__(self, name: str, frame_id: int, dlc: int, cycle_time_s: float | None,
+                 senders: tuple[str, ...], receivers: tuple[str, ...], comment: str,
+                 signals: Sequence[SignalSpec]) -> None:
+        self.name = name
+        self.frame_id = frame_id
+        self.dlc = dlc
+        self.cycle_time_s = cycle_time_s
+        self.senders = senders
+        self.receivers = receivers
+        self.comment = comment
+        self.signals = tuple(signals)
+        self.signal_names = tuple(s.name for s in self.signals)
+        self._index = {n: i for i, n in enumerate(self.signal_names)}
+        self.crc_index = self._index[f"{name}_CRC"]
+        self.counter_index = self._index[f"{name}_Counter"]
+        self._crc_state = data_id_crc_state(frame_id)
+        enc = []
+        dec = []
+        for i, s in enumerate(self.signals):
+            mask = (1 << s.length) - 1
+            sign_bit = (1 << (s.length - 1)) if s.is_signed else 0
+            dec.append((s.start_bit, mask, sign_bit, 1 << s.length, s.scale, s.offset,
+                        s.is_integer, s.raw_min, s.raw_max))
+            if i in (self.crc_index, self.counter_index):
+                continue
+            lo = s.raw_min * s.scale + s.offset
+            hi = s.raw_max * s.scale + s.offset
+            enc.append((i, s.start_bit, mask, s.scale, s.offset, lo, hi, s.raw_min, s.raw_max))
+        self._enc = tuple(enc)
+        self._dec = tuple(dec)
+
+    def __repr__(self) -> str:
+        return f"MessageCodec({self.name}, 0x{self.frame_id:03X}, dlc={self.dlc})"
+
+    def index(self, signal_name: str) -> int:
+        """Position of ``signal_name`` in :attr:`signal_names` (start-up only). KeyError if unknown."""
+        try:
+            return self._index[signal_name]
+        except KeyError:
+            raise KeyError(f"{self.name} has no signal {signal_name!r}") from None
+
+    def encode(self, values: Sequence[float], counter: int) -> bytes:
+        """Frame payload (``dlc`` bytes) from physical ``values`` in :attr:`signal_names` order.
+
+        Values saturate to the signal's DBC range (as a real sensor saturates) and are rounded to
+        its resolution; the CRC and counter slots of ``values`` are ignored, ``counter`` (0..14)
+        and the CRC-8 are filled in. A NaN value raises ``ValueError`` (check before encoding).
+        """
+        if not 0 <= counter < COUNTER_INVALID:
+            raise ValueError(f"{self.name}: alive counter must be 0..14, got {counter!r}")
+        word = counter << 8
+        for i, shift, mask, scale, offset, lo, hi, rlo, rhi in self._enc:
+            v = values[i]
+            if v < lo:
+                v = lo
+            elif v > hi:
+                v = hi
+            raw = round((v - offset) / scale)  # NaN -> ValueError here
+            if raw < rlo:
+                raw = rlo
+            elif raw > rhi:
+                raw = rhi
+            word |= (raw & mask) << shift
+        payload = bytearray(word.to_bytes(self.dlc, "little"))
+        table = _TABLE
+        state = self._crc_state
+        for i in range(1, self.dlc):
+            state = table[state ^ payload[i]]
+        payload[0] = state ^ CRC8_XOR_OUT
+        return bytes(payload)
+
+    def encode_mapping(self, values: Mapping[str, float], counter: int) -> bytes:
+        """:meth:`encode` from ``{signal_name: value}``; missing signals are 0 (tools, tests)."""
+        row = [0.0] * len(self.signal_names)
+        for name, v in values.items():
+            row[self.index(name)] = v
+        return self.encode(row, counter)
+
+    def decode(self, data: bytes | bytearray) -> tuple:
+        """Physical values of ``data`` in :attr:`signal_names` order (no range check).
+
+        ``data`` must be ``dlc`` bytes long (the caller checks; :class:`FrameChecker` does).
+        Scale-1 integer signals (CRC, counter, states, flags) decode as ``int``.
+        """
+        word = int.from_bytes(data, "little")
+        out = []
+        for shift, mask, sign_bit, span, scale, offset, is_int, _, _ in self._dec:
+            raw = (word >> shift) & mask
+            if raw & sign_bit:
+                raw -= span
+            out.append(raw if is_int else raw * scale + offset)
+        return tuple(out)
+
+    def decode_checked(self, data: bytes | bytearray) -> tuple | None:
+        """Like :meth:`decode`, but ``None`` when a raw value lies outside its DBC min/max."""
+        word = int.from_bytes(data, "little")
+        out = []
+        for shift, mask, sign_bit, span, scale, offset, is_int, rlo, rhi in self._dec:
+            raw = (word >> shift) & mask
+            if raw & sign_bit:
+                raw -= span
+            if raw < rlo or raw > rhi:
+                return None
+            out.append(raw if is_int else raw * scale + offset)
+        return tuple(out)
+
+    def crc(self, data: bytes | bytearray) -> int:
+        """The CRC-8 that byte 0 of ``data`` must hold."""
+        state = self._crc_state
+        for i in range(1, len(data)):
+            state = _TABLE[state ^ data[i]]
+        return state ^ CRC8_XOR_OUT
+
+
+class Contract:
+    """The parsed DBC: codecs by name and by frame ID, the cantools database for tools."""
+
+    def __init__(self, path: Path, database, codecs: Sequence[MessageCodec]) -> None:
+        self.path = path
+        self.database = database  #: the cantools Database (tools, tests; not for the hot path)
+        self.messages: tuple[MessageCodec, ...] = tuple(codecs)
+        self._by_name = {c.name: c for c in self.messages}
+        self.by_frame_id: dict[int, MessageCodec] = {c.frame_id: c for c in self.messages}
+        self.bitrate: int = _bitrate(database)
+
+    def message(self, name: str) -> MessageCodec:
+        """The codec of message ``name`` (start-up only). KeyError naming the known messages."""
+        try:
+            return self._by_name[name]
+        except KeyError:
+            known = ", ".join(self._by_name)
+            raise KeyError(f"{self.path.name}: no message {name!r} (known: {known})") from None
+
+    def choices(self, signal_name: str) -> dict[int, str]:
+        """The value table of ``signal_name`` (``{}`` if none)."""
+        for codec in self.messages:
+            if signal_name in codec._index:
+                return dict(codec.signals[codec._index[signal_name]].choices)
+        raise KeyError(f"{self.path.name}: no signal {signal_name!r}")
+
+
+def _bitrate(database) -> int:
+    try:
+        return int(database.dbc.attributes["Baudrate"].value)
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return 1_000_000
+
+
+def _raw_bounds(sig) -> tuple[int, int]:
+    """DBC [min|max] in raw units, clipped to the bit field (tolerant of decimal round-off)."""
+    if sig.is_signed:
+        field_lo, field_hi = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
+    else:
+        field_lo, field_hi = 0, (1 << sig.length) - 1
+    scale, offset = float(sig.scale), float(sig.offset)
+
+    def to_raw(phys: float, up: bool) -> int:
+        r = (phys - offset) / scale
+        n = round(r)
+        if abs(r - n) <= 1e-6 * max(1.0, abs(r)):
+            return n
+        return math.ceil(r) if up else math.floor(r)
+
+    lo = field_lo if sig.minimum is None else max(field_lo, to_raw(float(sig.minimum), True))
+    hi = field_hi if sig.maximum is None else min(field_hi, to_raw(float(sig.maximum), False))
+    if scale < 0:
+        lo, hi = hi, lo
+    return lo, hi
+
+
+def _compile(msg, where: str) -> MessageCodec:
+    name = msg.name
+    if msg.is_extended_frame or msg.frame_id > 0x7FF:
+        raise ContractError(f"{where}: message {name}: not an 11-bit identifier")
+    if getattr(msg, "is_fd", False) or not 1 <= msg.length <= 8:
+        raise ContractError(f"{where}: message {name}: DLC {msg.length} is not classic CAN 1..8")
+    specs = []
+    for sig in msg.signals:
+        if not sig.name.startswith(name + "_"):
+            raise ContractError(f"{where}: signal {sig.name} of {name} must be named {name}_<Signal>")
+        if sig.byte_order != "little_endian" or sig.is_float or sig.multiplexer_ids or sig.is_multiplexer:
+            raise ContractError(f"{where}: signal {sig.name}: only little-endian integer signals, unmultiplexed")
+        if float(sig.scale) == 0.0:
+            raise ContractError(f"{where}: signal {sig.name}: scale 0")
+        raw_min, raw_max = _raw_bounds(sig)
+        if raw_min > raw_max:
+            raise ContractError(f"{where}: signal {sig.name}: minimum above maximum")
+        scale, offset = float(sig.scale), float(sig.offset)
+        if scale == 1.0 and offset == 0.0:  # identity: decoded as the raw int (like cantools)
+            scale, offset = 1, 0
+        comment = sig.comment or ""
+        specs.append(SignalSpec(
+            name=sig.name, start_bit=sig.start, length=sig.length, is_signed=sig.is_signed,
+            scale=scale, offset=offset,
+            minimum=raw_min * scale + offset, maximum=raw_max * scale + offset,
+            raw_min=raw_min, raw_max=raw_max, unit=sig.unit or "", comment=comment,
+            choices={int(k): str(v) for k, v in (sig.choices or {}).items()}))
+    by_name = {s.name: s for s in specs}
+    crc = by_name.get(f"{name}_CRC")
+    ctr = by_name.get(f"{name}_Counter")
+    if crc is None or (crc.start_bit, crc.length, crc.is_signed) != (0, 8, False):
+        raise ContractError(f"{where}: message {name}: {name}_CRC must be an unsigned 8-bit signal at bit 0")
+    if ctr is None or (ctr.start_bit, ctr.length, ctr.is_signed) != (8, 4, False):
+        raise ContractError(f"{where}: message {name}: {name}_Counter must be an unsigned 4-bit signal at bit 8")
+    for sig_name, enum_cls in ENUM_SIGNALS.items():
+        spec = by_name.get(sig_name)
+        if spec is not None:
+            expected = {int(e): e.name for e in enum_cls}
+            if spec.choices != expected:
+                raise ContractError(f"{where}: value table of {sig_name} differs from {enum_cls.__name__} "
+                                    f"(DBC {spec.choices}, code {expected})")
+    cycle_ms = msg.cycle_time or 0
+    senders = tuple(msg.senders)
+    receivers = tuple(sorted({r for sig in msg.signals for r in sig.receivers}))
+    return MessageCodec(name, msg.frame_id, msg.length, cycle_ms / 1000.0 if cycle_ms > 0 else None,
+                        senders, receivers, msg.comment or "", specs)
+
+
+def load_contract(path: str | Path | None = None) -> Contract:
+    """Parse the DBC at ``path`` (default: the packaged ``hydrarc.dbc``) with cantools, strictly.
+
+    Checks what the codecs rely on (11-bit IDs, classic DLC, little-endian integer signals named
+    ``<MESSAGE>_<Signal>``, ``_CRC`` at bit 0, ``_Counter`` at bits 8..11, value tables equal to
+    this module's enumerations). Raises :class:`ContractError` with one line naming the file and
+    the problem.
+    """
+    import cantools  # imported here: only start-up code needs the parser
+
+    p = Path(path) if path is not None else DEFAULT_DBC_PATH
+    where = str(p)
+    if not p.is_file():
+        raise ContractError(f"{where}: DBC file not found")
+    try:
+        db = cantools.database.load_file(str(p), database_format="dbc", strict=True)
+    except Exception as exc:  # cantools raises many types; all mean "this file is unusable"
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise ContractError(f"{where}: invalid DBC: {text}") from None
+    if not db.messages:
+        raise ContractError(f"{where}: invalid DBC: no messages")
+    codecs = [_compile(m, where) for m in db.messages]
+    ids = [c.frame_id for c in codecs]
+    if len(set(ids)) != len(ids):
+        raise ContractError(f"{where}: duplicate frame IDs")
+    return Contract(p, db, codecs)
