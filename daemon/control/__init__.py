@@ -1,1 +1,57 @@
+"""Controllers with one interface: ARC(d), ARC(s), DRC (one law) and the rig-engineer baseline.
 
+::
+
+    ctrl = make_controller("arcd" | "arcs" | "drc" | "baseline", params)   # params: ControllerParams
+    ctrl.reset(theta_hat0=None)
+    i_a  = ctrl.step(position_m, velocity_mps, load_pressure_pa, spool_m, ref, period_s)
+    ctrl.theta_hat, ctrl.theta_raw, ctrl.telemetry
+    ctrl.lemma1_initial_derivs(position_m, velocity_mps, load_pressure_pa, spool_m)
+
+``ref = (x1d, x1d', x1d'', x1d''', x1d'''')`` [m, m/s, m/s^2, m/s^3, m/s^4]. ``step`` returns the
+current [A] saturated to ``params.current_limit_a``; non-finite inputs give ``nan`` and leave the
+estimates untouched.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Union
+
+from .arc import ArcController, ArcTelemetry, LawTerms, smooth_projection
+from .baseline import BaselineController, BaselineTelemetry
+from .params import ArcDesign, BaselineParams, ControllerParams, LawPlantConstants, resolve_design
+
+__all__ = [
+    "make_controller",
+    "CONTROLLER_NAMES",
+    "Controller",
+    "ArcController",
+    "BaselineController",
+    "ArcTelemetry",
+    "BaselineTelemetry",
+    "LawTerms",
+    "ControllerParams",
+    "BaselineParams",
+    "LawPlantConstants",
+    "ArcDesign",
+    "resolve_design",
+    "smooth_projection",
+]
+
+ControllerName = Literal["arcd", "arcs", "drc", "baseline"]
+CONTROLLER_NAMES: tuple[str, ...] = ("arcd", "arcs", "drc", "baseline")
+Controller = Union[ArcController, BaselineController]
+
+_ADAPTATION = {"arcd": "discontinuous", "arcs": "smooth", "drc": "off"}
+
+
+def make_controller(name: str, params: ControllerParams | None = None) -> Controller:
+    """Build a controller by name from the ``controller:`` configuration (defaults if None)."""
+    params = params if params is not None else ControllerParams()
+    if name == "baseline":
+        return BaselineController(params.baseline, params.plant, params.current_limit_a)
+    try:
+        mode = _ADAPTATION[name]
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLER_NAMES)})") from None
+    return ArcController(resolve_design(params), mode, name)  # type: ignore[arg-type]

@@ -1,0 +1,132 @@
+"""The baseline a rig engineer would pick: P(I) position loop with flow-linearised velocity
+feed-forward and dynamic load-pressure feedback.
+
+The law (SI units; ``e = x1d - x`` [m], ``PL`` load pressure [Pa])::
+
+    PL_ff  = (m xd'' + b xd') / A                          load pressure the motion needs [Pa]
+    p_hp   = HP(PL - PL_ff),  HP(s) = T s/(T s + 1)        dynamic pressure feedback (damping)
+    v_cmd  = xd' + Kx e + Ki int(e) - Kp p_hp              velocity command [m/s]
+    Q_cmd  = A (v_cmd + tau_v xd'') + (Vt/4 beta_e)(m/A) xd'''
+                                                            flow [m^3/s]: valve-lag lead and
+                                                            compressibility feed-forward
+    i      = Q_cmd / (Kv (Cd w/sqrt rho) sqrt(Ps - sgn(Q_cmd) PL))   flow linearisation [A]
+
+Why each term: a critically lapped valve driving a double-rod cylinder is an integrator
+(velocity proportional to current) behind a hydraulic mode ``omega_h = sqrt((4 beta_e/Vt) A^2/m)
+= 225 rad/s`` that has almost no damping (``zeta_h ~ 1e-3``: no valve pressure-flow coefficient,
+tiny leakage), so a plain P loop is limited to ``Kx < 2 zeta_h omega_h`` (< 1 1/s). Pressure
+feedback ``Kp`` adds an effective leakage ``A Kp`` and damps the mode:
+``zeta = (4 beta_e/Vt) A Kp / (2 omega_h)``; the high-pass keeps it from softening the static
+stiffness (a steady force needs a steady ``PL``), and ``PL_ff`` keeps it from opposing the
+pressure that the planned acceleration needs. Velocity feed-forward through the inverse of the
+orifice equation (with the measured ``PL``) removes the velocity lag of a P loop; ``tau_v xd''``
+cancels the valve's first-order lag to first order.
+
+Tuning method (``hydrarc.sim.baseline_tuning``; figures in ``docs/paper-reproduction.md``):
+``Kp`` for ``zeta ~ 0.7`` of the hydraulic mode (``Kp = 1.4 omega_h / ((4 beta_e/Vt) A) = 2.1e-8``),
+then the largest ``Kx`` that keeps a 6 dB gain margin of the linearised loop sampled at 1 ms with
+zero-order hold, confirmed and refined by a grid search of ``(Kx, Kp)`` on the offline nonlinear
+model for the four paper scenarios. ``Ki = 0``: with the feed-forward and the high-passed
+pressure feedback the loop has no steady error under a constant force (the flow a steady force
+needs is only the leakage), and an integrator measurably worsened the transients in the search.
+The baseline is given the *nominal* plant (m = 100 kg, 4 beta_e/Vt), i.e. more prior knowledge
+than the ARC's initial estimate -- it is not detuned to flatter ARC.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Sequence
+
+from .params import BaselineParams, LawPlantConstants
+
+__all__ = ["BaselineController", "BaselineTelemetry"]
+
+
+class BaselineTelemetry(NamedTuple):
+    e1_m: float
+    velocity_command_mps: float
+    pressure_feedback_pa: float
+    integral_m: float
+    u_unsaturated_a: float
+    saturated: bool
+    valid: bool
+
+
+class BaselineController:
+    """P(I) + velocity feed-forward + dynamic pressure feedback (see module docstring).
+
+    Same interface as :class:`~hydrarc.daemon.control.arc.ArcController`; ``theta_hat`` is None.
+    Non-finite inputs return ``nan`` and leave the internal state (integral, high-pass) untouched.
+    """
+
+    name = "baseline"
+
+    def __init__(self, params: BaselineParams, plant: LawPlantConstants, current_limit_a: float) -> None:
+        self.params = params
+        self.plant = plant
+        self.current_limit_a = current_limit_a
+        self._flow_gain = plant.valve_gain_m_per_a * plant.cd_w_over_sqrt_rho  # m^3/s per A per sqrt(Pa)
+        self._compliance = 1.0 / plant.four_beta_e_over_vt_pa_per_m3          # Vt/(4 beta_e) [m^5/N]
+        self._telemetry = BaselineTelemetry(math.nan, math.nan, math.nan, 0.0, math.nan, False, True)
+        self.reset()
+
+    def reset(self, theta_hat0: Sequence[float] | None = None) -> None:  # noqa: ARG002 (same interface)
+        self._integral_m = 0.0
+        self._hp_state_pa = math.nan  # input of the high-pass at the previous sample (nan = first sample)
+        self._hp_out_pa = 0.0
+
+    @property
+    def theta_hat(self) -> None:
+        return None
+
+    @property
+    def theta_raw(self) -> None:
+        return None
+
+    @property
+    def telemetry(self) -> BaselineTelemetry:
+        return self._telemetry
+
+    def lemma1_initial_derivs(self, position_m: float, velocity_mps: float, load_pressure_pa: float,
+                              spool_m: float) -> tuple[float, float, float, float]:
+        """Start the trajectory filter at the measured position and velocity, zero acceleration
+        and jerk (the baseline has no model-based acceleration estimate)."""
+        return (position_m, velocity_mps, 0.0, 0.0)
+
+    def step(self, position_m: float, velocity_mps: float, load_pressure_pa: float, spool_m: float,
+             ref: Sequence[float], period_s: float) -> float:
+        """Current [A] for this period, saturated to the current limit (see module docstring)."""
+        p, pc = self.params, self.plant
+        r0, r1, r2, r3, _ = ref
+        finite = math.isfinite
+        if not (finite(position_m) and finite(load_pressure_pa) and finite(r0) and finite(r1)
+                and finite(r2) and finite(r3) and finite(period_s) and period_s > 0.0):
+            self._telemetry = self._telemetry._replace(valid=False)
+            return math.nan
+        e = r0 - position_m
+        pl_ff = (pc.mass_kg * r2 + pc.viscous_n_s_per_m * r1) / pc.ram_area_m2 if p.acceleration_feedforward else 0.0
+        dp = load_pressure_pa - pl_ff
+        # first-order high-pass, exact for a ZOH-held input: y[k] = a y[k-1] + (u[k] - u[k-1])
+        if self._hp_state_pa != self._hp_state_pa:  # first sample: no step through the high-pass
+            self._hp_state_pa = dp
+        a = math.exp(-period_s / p.pressure_highpass_s)
+        hp = a * self._hp_out_pa + (dp - self._hp_state_pa)
+        self._hp_state_pa = dp
+        self._hp_out_pa = hp
+        v_cmd = r1 + p.position_gain_per_s * e + p.integral_gain_per_s2 * self._integral_m \
+            - p.pressure_feedback_m_per_s_per_pa * hp
+        q_cmd = pc.ram_area_m2 * (v_cmd + pc.valve_tau_s * r2)
+        if p.acceleration_feedforward:
+            q_cmd += self._compliance * pc.mass_kg / pc.ram_area_m2 * r3
+        sg = 1.0 if q_cmd >= 0.0 else -1.0
+        dp_valve = max(pc.supply_pa - sg * load_pressure_pa, 0.05 * pc.supply_pa)
+        u_a = q_cmd / (self._flow_gain * math.sqrt(dp_valve))
+        lim = self.current_limit_a
+        u_sat = lim if u_a > lim else (-lim if u_a < -lim else u_a)
+        # integrate only while not saturated (anti-windup), and clamp
+        if p.integral_gain_per_s2 > 0.0 and u_sat == u_a:
+            ilim = p.integral_limit_mps / p.integral_gain_per_s2
+            self._integral_m = max(-ilim, min(ilim, self._integral_m + e * period_s))
+        self._telemetry = BaselineTelemetry(-e, v_cmd, hp, self._integral_m, u_a, u_sat != u_a, True)
+        return u_sat
