@@ -1,0 +1,166 @@
+"""Desired motions ``xLd(t)`` with four derivatives (pure; time is an argument).
+
+Every motion has ``derivs(t_s) -> (xLd, xLd', xLd'', xLd''', xLd'''')`` in m, m/s, m/s^2, m/s^3,
+m/s^4. They feed the initialisation filter (:mod:`.filter`), whose output is the controller's
+reference.
+
+* :class:`Sinusoid` -- ``xLd = A sin(omega (t - t0)) + offset`` (paper figs. 2-5).
+* :class:`PointToPoint` -- rest-to-rest move with a sin^2 acceleration profile
+  ``a = amax sin^2(pi tau/Ta)``, ``Ta = 2 vmax/amax``: continuous velocity, acceleration and jerk,
+  piecewise-continuous 4th derivative (paper fig. 6: 0.3 m, 0.432 m/s, 6 m/s^2 -> Ta = 0.144 s,
+  cruise 0.5504 s, total 0.8384 s). A move too short to reach ``vmax`` peaks at
+  ``sqrt(D amax/2)``.
+* :class:`HoldTarget` -- holds a position; :meth:`HoldTarget.move_to` plans a smooth move to an
+  operator target with the same planner (a target given during a move starts when that move ends).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from hydrarc.config import spec
+
+__all__ = [
+    "Derivs",
+    "Sinusoid",
+    "PointToPoint",
+    "HoldTarget",
+    "SineParams",
+    "PointToPointParams",
+]
+
+Derivs = tuple[float, float, float, float, float]
+
+
+@dataclass(frozen=True)
+class SineParams:
+    amplitude_m: float = spec(0.05, ge=0.0)
+    omega_rad_s: float = spec(math.pi / 2.0, gt=0.0, doc="paper fig. 2 (garbled): pi/2 rad/s")
+    offset_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class PointToPointParams:
+    distance_m: float = spec(0.3, doc="signed travel [m]")
+    vmax_mps: float = spec(0.432, gt=0.0)
+    amax_mps2: float = spec(6.0, gt=0.0, doc="paper's printed 60 m/s^2 read as 6.0 (spec §11)")
+
+
+class Sinusoid:
+    """``xLd(t) = amplitude_m sin(omega_rad_s (t - t0_s)) + offset_m``."""
+
+    def __init__(self, amplitude_m: float, omega_rad_s: float, offset_m: float = 0.0, t0_s: float = 0.0) -> None:
+        self.amplitude_m = amplitude_m
+        self.omega_rad_s = omega_rad_s
+        self.offset_m = offset_m
+        self.t0_s = t0_s
+
+    @classmethod
+    def from_params(cls, p: SineParams, t0_s: float = 0.0) -> "Sinusoid":
+        return cls(p.amplitude_m, p.omega_rad_s, p.offset_m, t0_s)
+
+    def derivs(self, t_s: float) -> Derivs:
+        w = self.omega_rad_s
+        ph = w * (t_s - self.t0_s)
+        s = self.amplitude_m * math.sin(ph)
+        c = self.amplitude_m * math.cos(ph)
+        w2 = w * w
+        return (s + self.offset_m, w * c, -w2 * s, -w2 * w * c, w2 * w2 * s)
+
+
+class PointToPoint:
+    """Rest-to-rest move from ``start_m`` by ``distance_m`` beginning at ``t0_s`` (see module doc).
+
+    Attributes ``accel_time_s``, ``cruise_time_s``, ``duration_s``, ``peak_speed_mps``.
+    """
+
+    def __init__(self, start_m: float, distance_m: float, vmax_mps: float, amax_mps2: float,
+                 t0_s: float = 0.0) -> None:
+        if not (vmax_mps > 0.0 and amax_mps2 > 0.0):
+            raise ValueError("vmax_mps and amax_mps2 must be > 0")
+        self.start_m = start_m
+        self.distance_m = distance_m
+        self.t0_s = t0_s
+        self.amax_mps2 = amax_mps2
+        self._sign = 1.0 if distance_m >= 0.0 else -1.0
+        dist = abs(distance_m)
+        v = vmax_mps
+        self.accel_time_s = 2.0 * v / amax_mps2
+        self.cruise_time_s = (dist - v * self.accel_time_s) / v
+        if self.cruise_time_s <= 0.0:  # cannot reach vmax: no cruise, lower peak speed
+            v = math.sqrt(dist * amax_mps2 / 2.0)
+            self.accel_time_s = 2.0 * v / amax_mps2
+            self.cruise_time_s = 0.0
+        self.peak_speed_mps = v
+        self.duration_s = 2.0 * self.accel_time_s + self.cruise_time_s
+        self.end_m = start_m + distance_m
+        self._omega = 2.0 * math.pi / self.accel_time_s if self.accel_time_s > 0.0 else 0.0
+        self._x_accel = 0.5 * v * self.accel_time_s  # distance covered while accelerating
+
+    @classmethod
+    def from_params(cls, p: PointToPointParams, start_m: float = 0.0, t0_s: float = 0.0) -> "PointToPoint":
+        return cls(start_m, p.distance_m, p.vmax_mps, p.amax_mps2, t0_s)
+
+    def _ramp(self, tau: float) -> Derivs:
+        """Acceleration phase at ``0 <= tau <= Ta`` (positive direction, from 0)."""
+        a2 = 0.5 * self.amax_mps2
+        w = self._omega
+        s, c = math.sin(w * tau), math.cos(w * tau)
+        return (a2 * (0.5 * tau * tau - (1.0 - c) / (w * w)), a2 * (tau - s / w), a2 * (1.0 - c),
+                a2 * w * s, a2 * w * w * c)
+
+    def derivs(self, t_s: float) -> Derivs:
+        tau = t_s - self.t0_s
+        ta, tc = self.accel_time_s, self.cruise_time_s
+        if tau <= 0.0 or self.duration_s == 0.0:
+            return (self.start_m, 0.0, 0.0, 0.0, 0.0)
+        if tau >= self.duration_s:
+            return (self.end_m, 0.0, 0.0, 0.0, 0.0)
+        v = self.peak_speed_mps
+        if tau < ta:
+            x, xd, xdd, x3, x4 = self._ramp(tau)
+        elif tau < ta + tc:
+            x, xd, xdd, x3, x4 = self._x_accel + v * (tau - ta), v, 0.0, 0.0, 0.0
+        else:
+            tr = tau - ta - tc
+            rx, rv, ra, rj, rs = self._ramp(tr)
+            x = self._x_accel + v * tc + v * tr - rx
+            xd, xdd, x3, x4 = v - rv, -ra, -rj, -rs
+        sg = self._sign
+        return (self.start_m + sg * x, sg * xd, sg * xdd, sg * x3, sg * x4)
+
+
+class HoldTarget:
+    """Hold ``position_m``; :meth:`move_to` plans a smooth move with :class:`PointToPoint`.
+
+    A target given while a move is running is queued and starts when that move ends (so the
+    speed and acceleration limits hold); only the latest pending target is kept.
+    """
+
+    def __init__(self, position_m: float, vmax_mps: float = 0.432, amax_mps2: float = 6.0) -> None:
+        self.vmax_mps = vmax_mps
+        self.amax_mps2 = amax_mps2
+        self._move = PointToPoint(position_m, 0.0, vmax_mps, amax_mps2, 0.0)
+        self._pending: float | None = None
+
+    @property
+    def target_m(self) -> float:
+        return self._pending if self._pending is not None else self._move.end_m
+
+    def move_to(self, target_m: float, t_s: float) -> None:
+        """Plan a move to ``target_m`` starting at ``t_s`` (or when the running move ends)."""
+        m = self._move
+        if t_s < m.t0_s + m.duration_s:
+            self._pending = target_m
+            return
+        self._pending = None
+        self._move = PointToPoint(m.end_m, target_m - m.end_m, self.vmax_mps, self.amax_mps2, t_s)
+
+    def derivs(self, t_s: float) -> Derivs:
+        m = self._move
+        if self._pending is not None and t_s >= m.t0_s + m.duration_s:
+            target, self._pending = self._pending, None
+            m = self._move = PointToPoint(m.end_m, target - m.end_m, self.vmax_mps, self.amax_mps2,
+                                          m.t0_s + m.duration_s)
+        return m.derivs(t_s)

@@ -1,0 +1,140 @@
+"""The 4th-order trajectory-initialisation filter, eq. (48), with Lemma-1 initial conditions (49).
+
+The controller tracks ``x1d(t)``, not the planned ``xLd(t)``::
+
+    (48)  x1d'''' + p1 x1d''' + p2 x1d'' + p3 x1d' + p4 x1d = xLd'''' + p1 xLd''' + ... + p4 xLd
+
+i.e. the planning error ``ed = x1d - xLd`` obeys ``Gd(p) ed = 0`` with
+``Gd(s) = s^4 + p1 s^3 + p2 s^2 + p3 s + p4`` (paper: 400, 6e4, 4e6, 1e8 = (s + 100)^4), so
+``x1d^(i) = xLd^(i) + ed^(i)`` and ``ed`` decays like ``t^3 exp(-100 t)``. The initial conditions
+``x1d^(i)(0)``, i = 0..3, are those of eq. (49) (``Controller.lemma1_initial_derivs``), which make
+``e1(0) = z2(0) = z3(0) = z4(0) = 0``.
+
+Propagation is exact: ``E(t + dt) = expm(Ac dt) E(t)`` with the companion matrix ``Ac`` of
+``Gd``, ``E = [ed, ed', ed'', ed''']``; ``expm`` by scaling and squaring of a Taylor series on the
+balanced matrix ``D^-1 Ac D``, ``D = diag(1, l, l^2, l^3)``, ``l = p4^(1/4)`` (numpy only). The
+transition matrix for the last ``dt`` is cached, so a fixed-rate loop costs one 4x4 product in
+plain floats per sample. Time is an argument: :meth:`ref` takes the sample time ``t_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol, Sequence
+
+import numpy as np
+
+__all__ = ["InitialisationFilter", "companion_expm", "PAPER_POLES", "DesiredMotion"]
+
+#: p1..p4 of eq. (48): (s + 100)^4
+PAPER_POLES = (400.0, 6.0e4, 4.0e6, 1.0e8)
+
+_NEGLIGIBLE = 1e-200  # |ed| below this is set to zero (keeps the arithmetic out of subnormals)
+
+
+class DesiredMotion(Protocol):
+    def derivs(self, t_s: float) -> tuple[float, float, float, float, float]: ...
+
+
+def _expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of a Taylor series (small, balanced matrices)."""
+    norm = float(np.max(np.sum(np.abs(a), axis=1)))
+    s = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
+    b = a / (2.0 ** s)
+    term = np.eye(a.shape[0])
+    out = term.copy()
+    for k in range(1, 20):
+        term = term @ b / k
+        out = out + term
+    for _ in range(s):
+        out = out @ out
+    return out
+
+
+def companion_expm(poles: Sequence[float], dt_s: float) -> np.ndarray:
+    """``expm(Ac dt)`` for the companion matrix of ``s^4 + p1 s^3 + p2 s^2 + p3 s + p4``."""
+    p1, p2, p3, p4 = poles
+    lam = p4 ** 0.25 if p4 > 0.0 else 1.0
+    d = np.array([1.0, lam, lam ** 2, lam ** 3])
+    ac = np.zeros((4, 4))
+    ac[0, 1] = ac[1, 2] = ac[2, 3] = 1.0
+    ac[3, :] = [-p4, -p3, -p2, -p1]
+    bal = (ac * d[np.newaxis, :]) / d[:, np.newaxis]  # D^-1 Ac D
+    return (_expm(bal * dt_s) * d[:, np.newaxis]) / d[np.newaxis, :]
+
+
+class InitialisationFilter:
+    """``ref(t_s) = (x1d, x1d', x1d'', x1d''', x1d'''')`` for a desired motion, eq. (48).
+
+    Parameters
+    ----------
+    desired : object with ``derivs(t_s)``
+        The planned motion ``xLd`` (:mod:`.desired`).
+    poles : (p1, p2, p3, p4)
+        Coefficients of ``Gd(s)``; must be Hurwitz.
+
+    Call :meth:`start` with the Lemma-1 initial derivatives, then :meth:`ref` at each sample
+    (non-decreasing or not: any ``t_s`` works; equal consecutive spacing is the cheap path).
+    """
+
+    def __init__(self, desired: DesiredMotion, poles: Sequence[float] = PAPER_POLES) -> None:
+        if len(poles) != 4:
+            raise ValueError("poles: expected p1..p4")
+        p1, p2, p3, p4 = (float(p) for p in poles)
+        # Routh-Hurwitz for a quartic: all p > 0, p1 p2 > p3, p1 p2 p3 > p3^2 + p1^2 p4
+        if not (p1 > 0 and p2 > 0 and p3 > 0 and p4 > 0 and p1 * p2 > p3
+                and p1 * p2 * p3 > p3 * p3 + p1 * p1 * p4):
+            raise ValueError(f"poles: s^4 + {p1:g} s^3 + {p2:g} s^2 + {p3:g} s + {p4:g} is not Hurwitz")
+        self.desired = desired
+        self.poles = (p1, p2, p3, p4)
+        self._e = [0.0, 0.0, 0.0, 0.0]
+        self._t = math.nan
+        self._dt_cached = math.nan
+        self._phi: list[list[float]] = []
+        self._zero = True
+
+    @property
+    def started(self) -> bool:
+        return self._t == self._t
+
+    def start(self, t0_s: float, x1d0: Sequence[float]) -> None:
+        """Start at ``t0_s`` with ``x1d0 = (x1d, x1d', x1d'', x1d''')`` (eq. 49)."""
+        xl = self.desired.derivs(t0_s)
+        self._e = [float(x1d0[i]) - xl[i] for i in range(4)]
+        self._t = float(t0_s)
+        self._zero = all(abs(v) < _NEGLIGIBLE for v in self._e)
+
+    def planning_error(self) -> tuple[float, float, float, float]:
+        """``(ed, ed', ed'', ed''')`` at the last sample."""
+        e = self._e
+        return (e[0], e[1], e[2], e[3])
+
+    def _advance(self, t_s: float) -> None:
+        dt = t_s - self._t
+        self._t = t_s
+        if self._zero or dt == 0.0:
+            return
+        # reuse the cached transition when dt matches to 1e-9 relative (t_s = k*T in floating point
+        # wobbles in the last bits; the induced time error is < 1e-12 s per sample)
+        if not abs(dt - self._dt_cached) <= 1e-9 * abs(dt):
+            self._phi = companion_expm(self.poles, dt).tolist()
+            self._dt_cached = dt
+        e0, e1, e2, e3 = self._e
+        ph = self._phi
+        e = [r[0] * e0 + r[1] * e1 + r[2] * e2 + r[3] * e3 for r in ph]
+        if abs(e[0]) < _NEGLIGIBLE and abs(e[1]) < _NEGLIGIBLE and abs(e[2]) < _NEGLIGIBLE \
+                and abs(e[3]) < _NEGLIGIBLE:
+            e = [0.0, 0.0, 0.0, 0.0]
+            self._zero = True
+        self._e = e
+
+    def ref(self, t_s: float) -> tuple[float, float, float, float, float]:
+        """The controller reference ``(x1d, x1d', x1d'', x1d''', x1d'''')`` at ``t_s``."""
+        if not self.started:
+            raise RuntimeError("InitialisationFilter.ref called before start()")
+        self._advance(t_s)
+        xl = self.desired.derivs(t_s)
+        e0, e1, e2, e3 = self._e
+        p1, p2, p3, p4 = self.poles
+        e4 = -p4 * e0 - p3 * e1 - p2 * e2 - p1 * e3
+        return (xl[0] + e0, xl[1] + e1, xl[2] + e2, xl[3] + e3, xl[4] + e4)
