@@ -1,0 +1,133 @@
+"""Valve-driver state machine: enable edge, fail-safe causes, latching, timeout, FAULT."""
+
+from __future__ import annotations
+
+import pytest
+
+from hydrarc.dbc.e2e import Reject
+from hydrarc.emulator.valve_driver import (TRANSITIONS, Event, ValveDriver, ValveDriverConfig, ValveFaultBit,
+                                           ValveState)
+
+MS = 1_000_000
+
+
+def enabled_driver(**cfg):
+    d = ValveDriver(ValveDriverConfig(**cfg), current_max_a=0.1)
+    d.on_command(False, False, 0.0, 0)
+    d.on_command(True, False, 0.02, 1 * MS)
+    assert d.state is ValveState.ENABLED
+    return d
+
+
+def test_table_is_complete_and_fault_is_absorbing():
+    for state in ValveState:
+        for event in Event:
+            assert (state, event) in TRANSITIONS
+    assert all(TRANSITIONS[(ValveState.FAULT, e)] is ValveState.FAULT for e in Event)
+
+
+def test_enable_needs_a_rising_edge_from_init():
+    d = ValveDriver()
+    assert d.state is ValveState.INIT and d.coil_current_a == 0.0
+    d.on_command(True, False, 0.05, 0)  # Enable = 1 without a preceding 0: not driven
+    assert d.state is ValveState.DISABLED and d.coil_current_a == 0.0
+    d.on_command(True, False, 0.05, 1 * MS)
+    assert d.state is ValveState.DISABLED
+    d.on_command(False, False, 0.05, 2 * MS)
+    assert d.state is ValveState.DISABLED and d.coil_current_a == 0.0
+    d.on_command(True, False, 0.05, 3 * MS)
+    assert d.state is ValveState.ENABLED and d.coil_current_a == 0.05
+
+
+def test_current_applied_only_when_enabled_and_saturated():
+    d = enabled_driver()
+    assert d.coil_current_a == 0.02
+    d.on_command(True, False, -0.5, 2 * MS)
+    assert d.coil_current_a == -0.1
+    d.on_command(False, False, 0.03, 3 * MS)
+    assert d.state is ValveState.DISABLED and d.coil_current_a == 0.0 and d.fault_bits == 0
+
+
+@pytest.mark.parametrize("reason,bit", [(Reject.CRC, ValveFaultBit.COMMAND_CRC),
+                                        (Reject.COUNTER_REPEAT, ValveFaultBit.COMMAND_COUNTER),
+                                        (Reject.COUNTER_JUMP, ValveFaultBit.COMMAND_COUNTER),
+                                        (Reject.DLC, ValveFaultBit.COMMAND_DLC)])
+def test_rejected_command_goes_failsafe_and_latches_the_cause(reason, bit):
+    d = enabled_driver(failsafe_spool_offset_m=-2e-4)
+    d.on_rejected(reason, 2 * MS)
+    assert d.state is ValveState.FAILSAFE and d.coil_current_a == 0.0
+    assert d.fault_bits == bit and d.spool_offset_m == -2e-4
+    # valid commands with Enable = 1 do not leave FAILSAFE ...
+    d.on_command(True, False, 0.02, 3 * MS)
+    assert d.state is ValveState.FAILSAFE and d.coil_current_a == 0.0
+    # ... Enable 0 then 1 does, and clears the latched bits
+    d.on_command(False, False, 0.0, 4 * MS)
+    assert d.state is ValveState.FAILSAFE and d.fault_bits == bit
+    d.on_command(True, False, 0.02, 5 * MS)
+    assert d.state is ValveState.ENABLED and d.fault_bits == 0 and d.coil_current_a == 0.02
+    assert d.spool_offset_m == 0.0
+
+
+def test_a_rejected_frame_between_enable_0_and_1_disarms_the_edge():
+    d = enabled_driver()
+    d.on_rejected(Reject.CRC, 2 * MS)
+    d.on_command(False, False, 0.0, 3 * MS)
+    d.on_rejected(Reject.CRC, 4 * MS)
+    d.on_command(True, False, 0.02, 5 * MS)
+    assert d.state is ValveState.FAILSAFE
+    d.on_command(False, False, 0.0, 6 * MS)
+    d.on_command(True, False, 0.02, 7 * MS)
+    assert d.state is ValveState.ENABLED
+
+
+def test_command_timeout():
+    d = enabled_driver(command_timeout_s=0.003)
+    d.poll(4 * MS)   # 3 ms after the last valid command: not yet
+    assert d.state is ValveState.ENABLED
+    d.poll(4 * MS + 1)
+    assert d.state is ValveState.FAILSAFE and d.fault_bits == ValveFaultBit.COMMAND_TIMEOUT
+    assert d.coil_current_a == 0.0
+    n = d.transitions
+    d.poll(50 * MS)
+    assert d.transitions == n  # no repeated transitions while it stays silent
+    d.on_command(False, False, 0.0, 60 * MS)
+    d.on_command(True, False, 0.01, 61 * MS)
+    assert d.state is ValveState.ENABLED
+
+
+def test_timeout_also_from_disabled_but_not_before_any_command():
+    d = ValveDriver()
+    d.poll(10_000 * MS)
+    d.timeout()
+    assert d.state is ValveState.INIT and d.fault_bits == 0
+    d.on_command(False, False, 0.0, 0)
+    d.poll(10 * MS)
+    assert d.state is ValveState.FAILSAFE and d.fault_bits == ValveFaultBit.COMMAND_TIMEOUT
+
+
+def test_forced_timeout_for_the_wall_clock_watchdog():
+    d = enabled_driver()
+    d.timeout()
+    assert d.state is ValveState.FAILSAFE and d.fault_bits == ValveFaultBit.COMMAND_TIMEOUT
+
+
+def test_failsafe_request_bit_and_accumulated_causes():
+    d = enabled_driver()
+    d.on_command(True, True, 0.02, 2 * MS)
+    assert d.state is ValveState.FAILSAFE and d.fault_bits == ValveFaultBit.FAILSAFE_REQUESTED
+    d.on_rejected(Reject.CRC, 3 * MS)
+    assert d.fault_bits == ValveFaultBit.FAILSAFE_REQUESTED | ValveFaultBit.COMMAND_CRC
+    # FailSafe = 1 with Enable 0 -> 1 does not count as an enable
+    d.on_command(False, True, 0.0, 4 * MS)
+    d.on_command(True, False, 0.0, 5 * MS)
+    assert d.state is ValveState.FAILSAFE
+
+
+def test_driver_fault_latches_until_restart():
+    d = enabled_driver()
+    d.inject_fault(ValveFaultBit.SPOOL_DEVIATION)
+    assert d.state is ValveState.FAULT and d.fault_bits == ValveFaultBit.SPOOL_DEVIATION
+    for k in range(3):
+        d.on_command(False, False, 0.0, (10 + 2 * k) * MS)
+        d.on_command(True, False, 0.02, (11 + 2 * k) * MS)
+    assert d.state is ValveState.FAULT and d.coil_current_a == 0.0
