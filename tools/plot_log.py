@@ -1,0 +1,248 @@
+"""``hydrarc-plot RUN.log -o DIR``: the figures of a recorded run, as PNG.
+
+Reads a ``candump -L`` log (:func:`hydrarc.tools.candump_log.read_candump_log`: frames failing
+the DLC/CRC/range check are counted and left out) and draws what the paper's figures show
+(Yao, Bu & Chiu 2001, §4, Figs. 2-9):
+
+``tracking_error.png``  tracking error e1 = x1 - x1d [µm] (TELEM_TRACKING_Error)
+``position.png``        position (ENCODER_Position) and desired position (TELEM_TRACKING_Desired) [mm]
+``theta.png``           θ̂1, θ̂2, θ̂3 (TELEM_THETA) against the bounds of Assumption 1, eq. (8):
+                        θmin = [1, -1, 0.442], θmax = [4, 1, 1.549]
+``current.png``         valve current command (VALVE_CMD_Current) and the driver's measured
+                        current (VALVE_STATUS_Current) [mA]
+``pressures.png``       chamber pressures P1, P2 and supply PS (PRESSURE_*) [MPa]
+``overview.png``        all of the above and the daemon state (TELEM_STATUS_State) on one page
+
+A figure whose signals are not in the log is skipped (said on stdout). Time is seconds from the
+first accepted frame. Exit status 0 with at least one figure written; 2 (one line on stderr) for
+a missing, empty or unreadable log, a log without any hydrarc frame to plot, or a bad command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from hydrarc.tools.candump_log import CandumpLog, LogError, read_candump_log
+
+__all__ = ["main", "make_figures", "save_figures", "THETA_MIN", "THETA_MAX", "THETA_TRUE"]
+
+#: Assumption 1, eq. (8): the bounds of the projection, and the nominal true θ (no disturbance).
+THETA_MIN = (1.0, -1.0, 0.442)
+THETA_MAX = (4.0, 1.0, 1.549)
+THETA_TRUE = (2.0, 0.0, 1.0)
+
+FIGURE_NAMES = ("tracking_error", "position", "theta", "current", "pressures", "overview")
+
+
+class _Series:
+    """Signals of one log relative to its start time, in plotting units."""
+
+    def __init__(self, log: CandumpLog) -> None:
+        self.log = log
+        self.t0_s = log.start_s or 0.0
+
+    def has(self, *signals: str) -> bool:
+        return all(s in self.log and self.log[s].size for s in signals)
+
+    def get(self, signal: str, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        return self.log.t_s(signal) - self.t0_s, self.log[signal] * scale
+
+
+def _draw_tracking_error(ax, s: _Series) -> None:
+    t, e_um = s.get("TELEM_TRACKING_Error", 1e6)
+    ax.plot(t, e_um, lw=0.8, color="C0", label="e1 = x1 - x1d")
+    ax.axhline(0.0, color="0.6", lw=0.5)
+    ax.set_ylabel("tracking error [µm]")
+    ax.legend(loc="upper right", fontsize="small")
+
+
+def _draw_position(ax, s: _Series) -> None:
+    if s.has("ENCODER_Position"):
+        t, x_mm = s.get("ENCODER_Position", 1e3)
+        ax.plot(t, x_mm, lw=0.8, color="C0", label="position x1 (encoder)")
+    if s.has("TELEM_TRACKING_Desired"):
+        t, xd_mm = s.get("TELEM_TRACKING_Desired", 1e3)
+        ax.plot(t, xd_mm, lw=0.8, ls="--", color="C1", label="desired x1d")
+    ax.set_ylabel("position [mm]")
+    ax.legend(loc="upper right", fontsize="small")
+
+
+def _draw_theta(axes, s: _Series) -> None:
+    for i, ax in enumerate(axes):
+        t, th = s.get(f"TELEM_THETA_Theta{i + 1}")
+        ax.plot(t, th, lw=0.9, color="C0", label=f"θ̂{i + 1}")
+        ax.axhline(THETA_MIN[i], color="C3", lw=0.8, ls="--", label="bounds θmin, θmax")
+        ax.axhline(THETA_MAX[i], color="C3", lw=0.8, ls="--")
+        ax.axhline(THETA_TRUE[i], color="0.5", lw=0.8, ls=":", label="nominal θ")
+        # the bounds always in view, and the estimates too when they leave them (ARC(s), no projection)
+        lo = min(THETA_MIN[i], float(np.min(th))) if th.size else THETA_MIN[i]
+        hi = max(THETA_MAX[i], float(np.max(th))) if th.size else THETA_MAX[i]
+        ax.set_ylim(lo - 0.08 * (hi - lo), hi + 0.08 * (hi - lo))
+        ax.set_ylabel(f"θ̂{i + 1}")
+        if i == 0:
+            ax.legend(loc="upper right", fontsize="small", ncol=3)
+
+
+def _draw_current(ax, s: _Series) -> None:
+    if s.has("VALVE_CMD_Current"):
+        t, i_ma = s.get("VALVE_CMD_Current", 1e3)
+        ax.plot(t, i_ma, lw=0.8, color="C0", label="command (VALVE_CMD)")
+    if s.has("VALVE_STATUS_Current"):
+        t, i_ma = s.get("VALVE_STATUS_Current", 1e3)
+        ax.plot(t, i_ma, lw=0.8, ls="--", color="C2", label="measured (VALVE_STATUS)")
+    ax.set_ylabel("valve current [mA]")
+    ax.legend(loc="upper right", fontsize="small")
+
+
+def _draw_pressures(ax, s: _Series) -> None:
+    for signal, label, style in (("PRESSURE_P1", "P1", "-"), ("PRESSURE_P2", "P2", "-"), ("PRESSURE_PS", "PS", ":")):
+        if s.has(signal):
+            t, p_mpa = s.get(signal, 1e-6)
+            ax.plot(t, p_mpa, lw=0.8, ls=style, label=label)
+    ax.set_ylabel("pressure [MPa]")
+    ax.legend(loc="upper right", fontsize="small", ncol=3)
+
+
+def _draw_state(ax, s: _Series, state_names: dict[int, str]) -> None:
+    t, state = s.get("TELEM_STATUS_State")
+    ax.step(t, state, where="post", lw=0.9, color="C4")
+    ticks = sorted(state_names)
+    ax.set_yticks(ticks, [state_names[k] for k in ticks], fontsize="small")
+    ax.set_ylim(min(ticks) - 0.5, max(ticks) + 0.5)
+    ax.set_ylabel("daemon state")
+
+
+def make_figures(log: CandumpLog, contract=None) -> dict:
+    """The figures (matplotlib ``Figure``, Agg canvas, no pyplot state) for the signals in ``log``.
+
+    Keys are from :data:`FIGURE_NAMES`; a figure whose signals are absent is left out.
+    """
+    from matplotlib.figure import Figure
+
+    s = _Series(log)
+    state_names = {0: "INIT", 1: "WAIT_SENSORS", 2: "READY", 3: "TRACKING", 4: "SAFE"}
+    if contract is not None:
+        state_names = contract.choices("TELEM_STATUS_State") or state_names
+    title = f"{log.path.name}"
+    panels = []  # (name, height, draw(ax_or_axes)) in overview order
+    if s.has("TELEM_TRACKING_Error"):
+        panels.append(("tracking_error", 1, lambda ax: _draw_tracking_error(ax, s)))
+    if s.has("ENCODER_Position") or s.has("TELEM_TRACKING_Desired"):
+        panels.append(("position", 1, lambda ax: _draw_position(ax, s)))
+    if s.has("TELEM_THETA_Theta1", "TELEM_THETA_Theta2", "TELEM_THETA_Theta3"):
+        panels.append(("theta", 3, lambda axes: _draw_theta(axes, s)))
+    if s.has("VALVE_CMD_Current") or s.has("VALVE_STATUS_Current"):
+        panels.append(("current", 1, lambda ax: _draw_current(ax, s)))
+    if s.has("PRESSURE_P1") or s.has("PRESSURE_P2"):
+        panels.append(("pressures", 1, lambda ax: _draw_pressures(ax, s)))
+    figures = {}
+    for name, rows, draw in panels:
+        fig = Figure(figsize=(8, 2.2 + 1.6 * rows), layout="constrained")
+        axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+        draw(axes if rows > 1 else axes[0])
+        axes[-1].set_xlabel("time [s]")
+        for ax in axes:
+            ax.grid(True, lw=0.3)
+        fig.suptitle(f"{title}: {name.replace('_', ' ')}", fontsize="medium")
+        figures[name] = fig
+    if panels:
+        has_state = s.has("TELEM_STATUS_State")
+        rows = sum(r for _, r, _ in panels) + (1 if has_state else 0)
+        fig = Figure(figsize=(9, 1.6 * rows + 1.0), layout="constrained")
+        axes = list(fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0])
+        k = 0
+        for _, r, draw in panels:
+            draw(axes[k:k + r] if r > 1 else axes[k])
+            k += r
+        if has_state:
+            _draw_state(axes[k], s, state_names)
+        axes[-1].set_xlabel("time [s]")
+        for ax in axes:
+            ax.grid(True, lw=0.3)
+        fig.suptitle(title, fontsize="medium")
+        figures["overview"] = fig
+    return figures
+
+
+def save_figures(figures: dict, out_dir: str | Path, dpi: int = 120) -> list[Path]:
+    """Write each figure as ``<out_dir>/<name>.png`` (the directory is created); returns the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, fig in figures.items():
+        path = out / f"{name}.png"
+        fig.savefig(path, dpi=dpi)
+        paths.append(path)
+    return paths
+
+
+class _CommandLineError(ValueError):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but an error is one line and exit status 2 (no usage block)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise _CommandLineError(message)
+
+
+def _parser() -> _Parser:
+    p = _Parser(prog="hydrarc-plot", description="Plot a candump -L log of a hydrarc run as PNG figures.")
+    p.add_argument("log", metavar="RUN.log", help="candump -L log (candump -L vcan0 > run.log)")
+    p.add_argument("-o", "--output", metavar="DIR", required=True, help="directory for the PNG files")
+    p.add_argument("--dbc", default=None, help="bus contract DBC (default: the packaged hydrarc.dbc)")
+    p.add_argument("--channel", default=None, help="only frames of this interface (for candump -L any logs)")
+    p.add_argument("--dpi", type=int, default=120, help="PNG resolution (default 120)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``hydrarc-plot``; returns the exit status."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # never a display: this runs on rig PCs and in CI
+    from hydrarc.dbc.contract import ContractError, load_contract
+
+    try:
+        args = _parser().parse_args(argv)
+    except _CommandLineError as exc:
+        print(f"hydrarc-plot: {exc}", file=sys.stderr)
+        return 2
+    try:
+        contract = load_contract(args.dbc)
+        log = read_candump_log(args.log, contract, channel=args.channel)
+    except (LogError, ContractError) as exc:
+        print(f"hydrarc-plot: {exc}", file=sys.stderr)
+        return 2
+    figures = make_figures(log, contract)
+    accepted = sum(log.accepted.values())
+    if not figures:
+        why = (f"{accepted} hydrarc frames, none of them telemetry, valve or sensor frames" if accepted
+               else f"no valid hydrarc frame among {log.frames} frames")
+        rejected = log.rejected_summary()
+        print(f"hydrarc-plot: {args.log}: nothing to plot ({why}{'; rejected: ' + rejected if rejected else ''})",
+              file=sys.stderr)
+        return 2
+    try:
+        paths = save_figures(figures, args.output, dpi=args.dpi)
+    except OSError as exc:
+        print(f"hydrarc-plot: cannot write to {args.output}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    skipped = [n for n in FIGURE_NAMES if n not in figures]
+    rejected = log.rejected_summary()
+    print(f"read {log.frames} frames from {args.log}: {accepted} accepted, "
+          f"{log.rejected_total} rejected{' (' + rejected + ')' if rejected else ''}"
+          f"{f', {log.bad_lines} unreadable lines' if log.bad_lines else ''}")
+    print(f"wrote {len(paths)} figures to {args.output}: {', '.join(p.name for p in paths)}"
+          f"{'; no data for ' + ', '.join(skipped) if skipped else ''}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
