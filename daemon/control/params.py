@@ -136,7 +136,7 @@ class ControllerParams:
     delta_d_mps2: float = spec(2.0, ge=0.0, doc="bound on |d_tilde| [m/s^2] (eq. 8)")
     g3_min: float = spec(1e-3, gt=0.0, doc="lower guard on g3 = sqrt(Ps_bar - sgn(x4) x3)")
     eps0: float = spec(1e-3, gt=0.0, doc="smooth-projection margin of ARC(s)")
-    current_limit_a: float = spec(0.2, gt=0.0, doc="valve current saturation [A]")
+    current_limit_a: float = spec(0.1, gt=0.0, doc="valve current saturation [A] (the valve's rated current)")
 
     plant: LawPlantConstants = LawPlantConstants()
     baseline: BaselineParams = BaselineParams()
