@@ -1,0 +1,390 @@
+"""The daemon's supervisor: the whole transition table, every SAFE cause, latching, valve enable."""
+
+import dataclasses
+import math
+
+import pytest
+
+from hydrarc.config import ConfigError, from_mapping
+from hydrarc.daemon.supervisor import (
+    ARMED_FAULTS, FAULT_PRIORITY, NEVER, TRANSITIONS, Event, Supervisor, SupervisorConfig,
+    SupervisorInputs,
+)
+from hydrarc.dbc import DaemonState as S
+from hydrarc.dbc import FaultCode as F
+from hydrarc.dbc import OperatorCommand as C
+from hydrarc.dbc import TrajectoryId, ValveState
+
+CFG = SupervisorConfig()
+
+
+def good(**changes) -> SupervisorInputs:
+    """Inputs of a healthy rig at rest: every sensor fresh, in range, valve driver DISABLED."""
+    base = SupervisorInputs(encoder_age_cycles=0, pressure_age_cycles=0, valve_status_age_cycles=2,
+                            valve_state=ValveState.DISABLED, position_m=0.0, p1_pa=5.2e6,
+                            p2_pa=5.1e6, supply_pa=10.34e6)
+    return dataclasses.replace(base, **changes)
+
+
+def no_sensors(**changes) -> SupervisorInputs:
+    return dataclasses.replace(SupervisorInputs(), **changes)
+
+
+class Rig:
+    """A supervisor and its input record, stepped one cycle (1 ms) at a time."""
+
+    def __init__(self, cfg: SupervisorConfig = CFG) -> None:
+        self.sup = Supervisor(cfg)
+        self.k = 0
+        self.sent = []   # (enable, failsafe) of every command after an update
+
+    def step(self, inputs: SupervisorInputs, command: int = C.NONE, **command_args) -> S:
+        inputs.command = command
+        for name, value in command_args.items():
+            setattr(inputs, name, value)
+        state = self.sup.update(self.k * 1_000_000, inputs)
+        assert inputs.command == C.NONE  # consumed
+        self.sent.append((self.sup.valve_enable, self.sup.command_failsafe))
+        self.k += 1
+        return state
+
+    def run(self, inputs, cycles):
+        for _ in range(cycles):
+            self.step(inputs)
+        return self.sup.state
+
+
+def rig_in(state: S, cfg: SupervisorConfig = CFG) -> Rig:
+    """A rig brought to ``state`` the ordinary way (SAFE through an operator DISABLE)."""
+    rig = Rig(cfg)
+    if state == S.INIT:
+        return rig
+    rig.step(no_sensors())
+    if state == S.WAIT_SENSORS:
+        return rig
+    rig.step(good())
+    if state == S.READY:
+        return rig
+    if state == S.SAFE:
+        rig.step(good(), C.DISABLE)
+        assert rig.sup.state == S.SAFE
+        return rig
+    rig.step(good(), C.ENABLE)
+    assert rig.sup.state == S.TRACKING
+    rig.run(good(valve_state=ValveState.ENABLED), 5)
+    assert rig.sup.valve_enable == 1
+    return rig
+
+
+# -- the transition table ------------------------------------------------------------------
+
+# (state, event the stimulus produces, stimulus) -> expected next state: every row of the table
+# and the notable non-rows (which must leave the state unchanged).
+def _fault(rig):
+    return rig.step(good(watchdog_missed=True))
+
+
+def _trip(rig):
+    rig.sup.trip(F.INTERNAL_ERROR)
+    return rig.step(no_sensors())
+
+
+CASES = [
+    (S.INIT, Event.START, lambda r: r.step(no_sensors()), S.WAIT_SENSORS),
+    (S.INIT, Event.FAULT, _trip, S.SAFE),
+    (S.INIT, Event.DISABLE, lambda r: r.step(no_sensors(), C.DISABLE), S.SAFE),
+    (S.WAIT_SENSORS, Event.START, lambda r: r.step(no_sensors()), S.WAIT_SENSORS),
+    (S.WAIT_SENSORS, Event.FAULT, _fault, S.SAFE),
+    (S.WAIT_SENSORS, Event.DISABLE, lambda r: r.step(no_sensors(), C.DISABLE), S.SAFE),
+    (S.WAIT_SENSORS, Event.ENABLE, lambda r: r.step(no_sensors(), C.ENABLE), S.WAIT_SENSORS),
+    (S.WAIT_SENSORS, Event.RESET, lambda r: r.step(no_sensors(), C.RESET), S.WAIT_SENSORS),
+    (S.WAIT_SENSORS, Event.SENSORS_VALID, lambda r: r.step(good()), S.READY),
+    (S.READY, Event.SENSORS_VALID, lambda r: r.step(good()), S.READY),
+    (S.READY, Event.FAULT, _fault, S.SAFE),
+    (S.READY, Event.DISABLE, lambda r: r.step(good(), C.DISABLE), S.SAFE),
+    (S.READY, Event.ENABLE, lambda r: r.step(good(), C.ENABLE), S.TRACKING),
+    (S.READY, Event.RESET, lambda r: r.step(good(), C.RESET), S.READY),
+    (S.TRACKING, Event.SENSORS_VALID, lambda r: r.step(good(valve_state=ValveState.ENABLED)), S.TRACKING),
+    (S.TRACKING, Event.FAULT, _fault, S.SAFE),
+    (S.TRACKING, Event.DISABLE, lambda r: r.step(good(valve_state=ValveState.ENABLED), C.DISABLE), S.SAFE),
+    (S.TRACKING, Event.ENABLE, lambda r: r.step(good(valve_state=ValveState.ENABLED), C.ENABLE), S.TRACKING),
+    (S.TRACKING, Event.RESET, lambda r: r.step(good(valve_state=ValveState.ENABLED), C.RESET), S.TRACKING),
+    (S.SAFE, Event.RESET, lambda r: r.step(good(), C.RESET), S.READY),
+    (S.SAFE, Event.SENSORS_VALID, lambda r: r.step(good()), S.SAFE),
+    (S.SAFE, Event.ENABLE, lambda r: r.step(good(), C.ENABLE), S.SAFE),
+    (S.SAFE, Event.DISABLE, lambda r: r.step(good(), C.DISABLE), S.SAFE),
+    (S.SAFE, Event.FAULT, _fault, S.SAFE),
+]
+
+
+@pytest.mark.parametrize("state, event, stimulus, expected", CASES,
+                         ids=[f"{s.name}-{e.name}" for s, e, _, _ in CASES])
+def test_transition(state, event, stimulus, expected):
+    rig = rig_in(state)
+    assert stimulus(rig) == expected
+    assert TRANSITIONS.get((state, event), state) == expected  # the case agrees with the table
+    assert rig.sup.state_changed == (expected != state)
+
+
+def test_cases_cover_every_row_of_the_table():
+    covered = {(s, e) for s, e, _, _ in CASES}
+    assert set(TRANSITIONS) <= covered
+    assert {s for s, _ in TRANSITIONS} | set(TRANSITIONS.values()) == set(S)
+
+
+def test_one_transition_per_update():
+    """Valid sensors and an ENABLE in WAIT_SENSORS give READY, not TRACKING; the ENABLE is refused."""
+    rig = rig_in(S.WAIT_SENSORS)
+    assert rig.step(good(), C.ENABLE) == S.READY
+    assert rig.sup.commands_refused == 1
+    assert rig.step(good()) == S.READY
+
+
+def test_a_fault_wins_over_a_command():
+    rig = rig_in(S.READY)
+    assert rig.step(good(position_m=0.5), C.ENABLE) == S.SAFE
+    assert rig.sup.fault == F.POSITION_LIMIT
+
+
+def test_waits_for_sensors_as_long_as_it_takes():
+    for missing in [dict(encoder_age_cycles=NEVER), dict(pressure_age_cycles=6), dict(valve_status_age_cycles=21),
+                    dict(encoder_fault=True), dict(pressure_fault=True), dict(valve_state=ValveState.FAULT,
+                                                                              valve_status_age_cycles=NEVER)]:
+        rig = rig_in(S.WAIT_SENSORS)
+        assert rig.run(good(**missing), 3000) == S.WAIT_SENSORS, missing
+        assert rig.sup.fault == F.NONE
+        assert rig.step(good()) == S.READY
+
+
+def test_ready_stays_without_enable_and_auto_enable_goes_on():
+    rig = rig_in(S.READY)
+    assert rig.run(good(), 500) == S.READY
+    auto = rig_in(S.READY, SupervisorConfig(auto_enable=True))
+    assert auto.step(good()) == S.TRACKING
+
+
+# -- every cause of SAFE -------------------------------------------------------------------
+
+ENABLED = dict(valve_state=ValveState.ENABLED)
+SAFE_CAUSES = [
+    (F.ENCODER_TIMEOUT, dict(encoder_age_cycles=6)),
+    (F.ENCODER_TIMEOUT, dict(encoder_age_cycles=NEVER)),
+    (F.PRESSURE_TIMEOUT, dict(pressure_age_cycles=6)),
+    (F.VALVE_STATUS_TIMEOUT, dict(valve_status_age_cycles=21)),
+    (F.VALVE_FAULT, dict(valve_state=ValveState.FAULT)),
+    (F.VALVE_FAILSAFE, dict(valve_state=ValveState.FAILSAFE)),
+    (F.VALVE_FAILSAFE, dict(valve_state=ValveState.DISABLED)),
+    (F.POSITION_LIMIT, dict(position_m=-0.1701)),
+    (F.POSITION_LIMIT, dict(position_m=0.1701)),
+    (F.PRESSURE_LIMIT, dict(p1_pa=13.6e6)),
+    (F.PRESSURE_LIMIT, dict(p2_pa=13.6e6)),
+    (F.PRESSURE_LIMIT, dict(supply_pa=13.6e6)),
+    (F.PRESSURE_LIMIT, dict(supply_pa=5.9e6)),
+    (F.NONFINITE_OUTPUT, dict(output_current_a=math.nan)),
+    (F.NONFINITE_OUTPUT, dict(output_current_a=-math.inf)),
+    (F.WATCHDOG, dict(watchdog_missed=True)),
+    (F.SENSOR_FAULT, dict(encoder_fault=True)),
+    (F.SENSOR_FAULT, dict(pressure_fault=True)),
+]
+
+
+@pytest.mark.parametrize("code, change", SAFE_CAUSES, ids=[f"{c.name}-{list(d)[0]}" for c, d in SAFE_CAUSES])
+def test_every_cause_sends_tracking_to_safe_and_latches(code, change):
+    rig = rig_in(S.TRACKING)
+    rig.run(good(**ENABLED), 30)                       # past the valve's enable grace
+    assert rig.sup.state == S.TRACKING
+    assert rig.step(good(**{**ENABLED, **change})) == S.SAFE
+    assert rig.sup.fault == code
+    assert (rig.sup.valve_enable, rig.sup.command_failsafe, rig.sup.drive) == (0, 1, False)
+    fault_ns = rig.sup.fault_ns
+    # latched: the condition goes away, another one comes and goes, nothing changes
+    rig.run(good(), 50)
+    rig.run(good(watchdog_missed=True, position_m=1.0), 5)
+    rig.run(good(), 5)
+    assert (rig.sup.state, rig.sup.fault, rig.sup.fault_ns) == (S.SAFE, code, fault_ns)
+    assert rig.step(good(), C.RESET) == S.READY
+    assert rig.sup.fault == F.NONE and rig.sup.fault_ns is None
+
+
+def test_e2e_budget_sends_tracking_to_safe():
+    rig = rig_in(S.TRACKING)
+    inputs = good(**ENABLED)
+    for k in range(CFG.e2e_budget + 1):
+        inputs.e2e_errors_total += 1
+        rig.step(inputs)
+    assert (rig.sup.state, rig.sup.fault) == (S.SAFE, F.E2E_BUDGET)
+
+
+def test_operator_disable_and_trips():
+    rig = rig_in(S.TRACKING)
+    assert rig.step(good(**ENABLED), C.DISABLE) == S.SAFE and rig.sup.fault == F.OPERATOR_DISABLE
+    for code in (F.SHUTDOWN, F.INTERNAL_ERROR):
+        for state in (S.WAIT_SENSORS, S.READY, S.TRACKING):
+            rig = rig_in(state)
+            rig.sup.trip(code)
+            assert rig.step(good(**ENABLED)) == S.SAFE and rig.sup.fault == code
+
+
+def test_trip_in_safe_keeps_first_fault_and_blocks_that_cycles_reset():
+    rig = rig_in(S.SAFE)
+    rig.sup.trip(F.SHUTDOWN)
+    assert rig.step(good(), C.RESET) == S.SAFE
+    assert rig.sup.fault == F.OPERATOR_DISABLE
+
+
+@pytest.mark.parametrize("code, change", [c for c in SAFE_CAUSES if c[0] in ARMED_FAULTS[S.READY]],
+                         ids=lambda v: v.name if isinstance(v, F) else list(v)[0])
+def test_ready_faults(code, change):
+    rig = rig_in(S.READY)
+    assert rig.step(good(**change)) == S.SAFE and rig.sup.fault == code
+
+
+@pytest.mark.parametrize("change", [dict(output_current_a=math.nan), dict(valve_state=ValveState.FAILSAFE)])
+def test_tracking_only_conditions_do_not_trip_ready(change):
+    rig = rig_in(S.READY)
+    assert rig.run(good(**change), 100) == S.READY
+
+
+def test_wait_sensors_faults():
+    for change, code in [(dict(watchdog_missed=True), F.WATCHDOG),
+                         (dict(valve_state=ValveState.FAULT), F.VALVE_FAULT)]:
+        rig = rig_in(S.WAIT_SENSORS)
+        assert rig.step(no_sensors(valve_status_age_cycles=0, **change)) == S.SAFE and rig.sup.fault == code
+    rig = rig_in(S.WAIT_SENSORS)
+    inputs = no_sensors()
+    for _ in range(CFG.e2e_budget + 1):
+        inputs.e2e_errors_total += 1
+        rig.step(inputs)
+    assert rig.sup.fault == F.E2E_BUDGET
+    # limits are judged on fresh data only, and not before READY
+    rig = rig_in(S.WAIT_SENSORS)
+    assert rig.run(no_sensors(encoder_age_cycles=0, position_m=5.0), 10) == S.WAIT_SENSORS
+
+
+def test_armed_faults_table_matches_priority_list():
+    assert set(FAULT_PRIORITY) == set().union(*ARMED_FAULTS.values())
+    assert F.OPERATOR_DISABLE not in FAULT_PRIORITY and F.SHUTDOWN not in FAULT_PRIORITY
+
+
+def test_simultaneous_faults_reported_in_priority_order():
+    conditions = {F.WATCHDOG: dict(watchdog_missed=True), F.ENCODER_TIMEOUT: dict(encoder_age_cycles=9),
+                  F.PRESSURE_TIMEOUT: dict(pressure_age_cycles=9), F.VALVE_STATUS_TIMEOUT: dict(valve_status_age_cycles=99),
+                  F.NONFINITE_OUTPUT: dict(output_current_a=math.nan), F.PRESSURE_LIMIT: dict(p1_pa=20e6)}
+    order = [c for c in FAULT_PRIORITY if c in conditions]
+    for k, code in enumerate(order):
+        rig = rig_in(S.TRACKING)
+        change = {}
+        for later in order[k:]:
+            change.update(conditions[later])
+        assert rig.step(good(**{**ENABLED, **change})) == S.SAFE
+        assert rig.sup.fault == code
+
+
+# -- reset ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("change", [dict(encoder_age_cycles=NEVER), dict(pressure_fault=True),
+                                    dict(valve_state=ValveState.FAULT), dict(position_m=0.2),
+                                    dict(supply_pa=0.0), dict(watchdog_missed=True)])
+def test_reset_refused_while_unsafe(change):
+    rig = rig_in(S.TRACKING)
+    rig.step(good(**ENABLED, position_m=0.3))
+    assert rig.sup.fault == F.POSITION_LIMIT
+    assert rig.step(good(**change), C.RESET) == S.SAFE
+    assert rig.sup.fault == F.POSITION_LIMIT and rig.sup.commands_refused == 1
+    assert rig.step(good(), C.RESET) == S.READY
+
+
+def test_reset_refused_until_the_e2e_window_drains():
+    cfg = SupervisorConfig(e2e_window_cycles=100, e2e_budget=3)
+    rig = rig_in(S.READY, cfg)
+    inputs = good()
+    for _ in range(4):
+        inputs.e2e_errors_total += 1
+        rig.step(inputs)
+    assert rig.sup.fault == F.E2E_BUDGET
+    assert rig.step(inputs, C.RESET) == S.SAFE
+    rig.run(inputs, 100)
+    assert rig.sup.e2e_errors_in_window == 0
+    assert rig.step(inputs, C.RESET) == S.READY
+
+
+def test_e2e_window_slides():
+    cfg = SupervisorConfig(e2e_window_cycles=100, e2e_budget=3)
+    rig = rig_in(S.READY, cfg)
+    inputs = good()
+    for _ in range(20):        # one error every 34 cycles: never more than 3 in 100
+        inputs.e2e_errors_total += 1
+        rig.run(inputs, 34)
+    assert rig.sup.state == S.READY
+    inputs.e2e_errors_total += 4  # a burst in one cycle
+    assert rig.step(inputs) == S.SAFE and rig.sup.fault == F.E2E_BUDGET
+
+
+# -- valve command bits --------------------------------------------------------------------
+
+def test_valve_enable_rising_edge_after_reset():
+    cfg = SupervisorConfig(auto_enable=True, enable_low_cycles=3)
+    rig = rig_in(S.TRACKING, cfg)
+    rig.step(good(**ENABLED, watchdog_missed=True))
+    assert rig.sup.state == S.SAFE
+    rig.run(good(valve_state=ValveState.FAILSAFE), 10)
+    rig.sent.clear()
+    rig.step(good(valve_state=ValveState.FAILSAFE), C.RESET)       # -> READY
+    rig.run(good(valve_state=ValveState.FAILSAFE), 3)              # -> TRACKING (auto), then the edge
+    rig.run(good(**ENABLED), 3)
+    assert rig.sent == [(0, 0)] * 3 + [(1, 0)] * 4
+    assert rig.sup.drive
+
+
+def test_valve_command_per_state():
+    rig = Rig()
+    assert (rig.sup.valve_enable, rig.sup.command_failsafe) == (0, 1)  # before the first update
+    rig.step(no_sensors())
+    rig.step(good())
+    rig.step(good(), C.ENABLE)
+    rig.run(good(**ENABLED), 3)
+    rig.step(good(**ENABLED), C.DISABLE)
+    assert rig.sent == [(0, 0), (0, 0), (0, 0), (1, 0), (1, 0), (1, 0), (0, 1)]
+
+
+def test_valve_enable_grace():
+    cfg = SupervisorConfig(valve_enable_grace_cycles=25)
+    rig = rig_in(S.READY, cfg)
+    rig.step(good(), C.ENABLE)
+    still_disabled = good(valve_state=ValveState.DISABLED)
+    while rig.sup.valve_enable == 0:
+        rig.step(still_disabled)
+    assert rig.run(still_disabled, 24) == S.TRACKING     # the driver has 25 cycles
+    assert rig.step(still_disabled) == S.SAFE and rig.sup.fault == F.VALVE_FAILSAFE
+
+
+# -- operator selections -------------------------------------------------------------------
+
+def test_trajectory_and_target_selection():
+    rig = rig_in(S.TRACKING)
+    enabled = good(**ENABLED)
+    rig.step(enabled, C.TRAJECTORY, command_trajectory=TrajectoryId.POINT_TO_POINT)
+    rig.step(enabled, C.TARGET, command_target_m=0.15)
+    assert (rig.sup.trajectory, rig.sup.target_m, rig.sup.selection_seq) == (TrajectoryId.POINT_TO_POINT, 0.15, 2)
+    rig.step(enabled, C.TARGET, command_target_m=0.25)      # outside the soft limits: refused
+    rig.step(enabled, C.TRAJECTORY, command_trajectory=9)   # unknown
+    rig.step(enabled, 7)                                    # unknown command
+    assert (rig.sup.trajectory, rig.sup.target_m, rig.sup.selection_seq) == (TrajectoryId.POINT_TO_POINT, 0.15, 2)
+    assert rig.sup.commands_refused == 3 and rig.sup.state == S.TRACKING
+    safe = rig_in(S.SAFE)
+    safe.step(good(), C.TRAJECTORY, command_trajectory=TrajectoryId.SINE)
+    assert safe.sup.trajectory == TrajectoryId.SINE
+
+
+# -- config --------------------------------------------------------------------------------
+
+def test_config_from_yaml_mapping_and_errors():
+    cfg = from_mapping(SupervisorConfig, {"auto_enable": True, "position_min_m": -0.1, "e2e_budget": 0})
+    assert cfg.auto_enable and cfg.position_min_m == -0.1 and cfg.e2e_budget == 0
+    for bad, needle in [({"sensor_timeout_cycles": 0}, "sensor_timeout_cycles"),
+                        ({"position_min_m": 0.2}, "position_min_m"),
+                        ({"valve_enable_grace_cycles": 10}, "valve_enable_grace_cycles"),
+                        ({"auto_enable": 1}, "auto_enable"),
+                        ({"soft_limit": 1}, "soft_limit")]:
+        with pytest.raises(ConfigError, match=needle):
+            from_mapping(SupervisorConfig, bad)
