@@ -1,0 +1,93 @@
+"""Configuration of the emulator process (``config/emulator.yaml``), frozen dataclasses.
+
+Top-level keys: ``bus``, ``dbc``, ``plant_model``, ``plant``, ``initial_position_m``,
+``sensors``, ``valve_driver``, ``timing``, ``heartbeat_period_s``, ``scenario``. Every key is
+optional (the defaults are the paper's axis on ``socketcan``/``vcan0``); unknown keys are
+rejected with their path. See ``docs/emulator.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from hydrarc.canbus import BusConfig
+from hydrarc.config import ConfigError, from_mapping, load_yaml, spec
+
+from .plant.params import PlantParams
+from .scenario import ScenarioConfig
+from .sensors import SensorsConfig
+from .valve_driver import ValveDriverConfig
+
+__all__ = ["TimingConfig", "EmulatorConfig", "load_emulator_config", "resolve_dbc_path"]
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """``timing:`` section."""
+
+    mode: Literal["realtime", "lockstep"] = "realtime"
+    period_s: float = spec(0.001, gt=0.0, le=0.1, doc="control period: plant advance per SYNC in lockstep [s]")
+    lockstep_wall_timeout_s: float = spec(0.25, gt=0.0,
+                                          doc="lockstep: wall-clock time without SYNC/VALVE_CMD after which "
+                                              "the valve driver goes fail-safe [s]")
+    realtime_max_step_s: float = spec(0.001, gt=0.0, le=0.01,
+                                      doc="realtime: the plant is advanced in chunks of at most this [s]")
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """The whole ``config/emulator.yaml``."""
+
+    bus: BusConfig = BusConfig()
+    dbc: str | None = None  #: DBC path (relative: to the config file's folder); null: the packaged one
+    plant_model: Literal["two-chamber", "paper"] = "two-chamber"
+    plant: PlantParams = PlantParams()
+    initial_position_m: float = 0.0
+    sensors: SensorsConfig = SensorsConfig()
+    valve_driver: ValveDriverConfig = ValveDriverConfig()
+    timing: TimingConfig = TimingConfig()
+    heartbeat_period_s: float = spec(0.1, gt=0.0, doc="period of HB_ENCODER/HB_PRESSURE_NODE/HB_VALVE_DRIVER [s]")
+    scenario: ScenarioConfig = ScenarioConfig()
+
+    def __post_init__(self) -> None:
+        p = self.plant
+        if not p.position_min_m <= self.initial_position_m <= p.position_max_m:
+            raise ValueError(f"initial_position_m: {self.initial_position_m} is outside the stroke "
+                             f"[{p.position_min_m}, {p.position_max_m}]")
+
+
+def resolve_dbc_path(cfg: EmulatorConfig, config_path: str | Path | None) -> Path | None:
+    """The DBC file to load (None: the packaged ``hydrarc.dbc``); raises :class:`ConfigError`
+    naming ``dbc`` if the file does not exist."""
+    if cfg.dbc is None:
+        return None
+    path = Path(cfg.dbc)
+    if not path.is_absolute() and config_path is not None:
+        path = Path(config_path).parent / path
+    if not path.is_file():
+        raise ConfigError(f"dbc: file not found: {path}")
+    return path
+
+
+def load_emulator_config(path: str | Path, *, interface: str | None = None, channel: str | None = None,
+                         timing: str | None = None) -> EmulatorConfig:
+    """Load ``path`` and apply the command-line overrides; :class:`ConfigError` on any problem
+    (the message is one line: ``<file>: <key.path>: <problem>``)."""
+    data = load_yaml(path)
+    try:
+        cfg = from_mapping(EmulatorConfig, data)
+        if interface is not None or channel is not None:
+            bus = dataclasses.replace(cfg.bus, **{k: v for k, v in (("interface", interface), ("channel", channel))
+                                                  if v is not None})
+            cfg = dataclasses.replace(cfg, bus=bus)
+        if timing is not None:
+            if timing not in ("realtime", "lockstep"):
+                raise ConfigError(f"--timing: must be 'realtime' or 'lockstep', got {timing!r}")
+            cfg = dataclasses.replace(cfg, timing=dataclasses.replace(cfg.timing, mode=timing))
+        resolve_dbc_path(cfg, path)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    return cfg

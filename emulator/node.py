@@ -1,0 +1,315 @@
+"""The emulator's bus shell: the rig's encoder, pressure node and valve driver on one CAN bus.
+
+Receives SYNC and VALVE_CMD (kernel-side receive filters where the interface supports them) and
+answers each valid SYNC with ENCODER and PRESSURE frames sampled at the SYNC, VALVE_STATUS on
+every 5th SYNC (SYNC counter 0, 5, 10) and on every valve-driver state change, and heartbeats
+(HB_ENCODER, HB_PRESSURE_NODE, HB_VALVE_DRIVER) every ``heartbeat_period_s`` of wall time. Every
+frame carries its alive counter and CRC (the contract codecs fill them in).
+
+Timing modes (``timing.mode``):
+
+* ``realtime``: emulator time is wall time since start; the plant is advanced to the wall clock
+  (in chunks of at most ``realtime_max_step_s``) on every received frame and every idle wake-up.
+* ``lockstep``: the plant advances exactly one ``period_s`` per valid SYNC (the first SYNC is
+  t = 0), so a run is deterministic and independent of CPU speed. The valve driver's command
+  timeout runs on emulator time; in addition, when no SYNC or VALVE_CMD arrives for
+  ``lockstep_wall_timeout_s`` of wall time the driver goes fail-safe (COMMAND_TIMEOUT) and, as
+  long as the bus stays silent, VALVE_STATUS is sent with every heartbeat: a killed daemon is
+  visible in a candump log.
+
+All physics, sensors, the valve driver and the scenario are the pure modules of this package;
+this module only moves frames and time.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import can
+import numpy as np
+
+from hydrarc.dbc.contract import Contract, NodeState, ValveState
+from hydrarc.dbc.e2e import ACCEPTED, FrameChecker
+
+from .config import EmulatorConfig
+from .plant import make_plant
+from .scenario import Scenario
+from .sensors import SensorSuite
+from .valve_driver import ValveDriver
+
+__all__ = ["EmulatorNode", "receive_filters"]
+
+_STATUS_SYNC_COUNTERS = frozenset((0, 5, 10))  # DBC: VALVE_STATUS on SYNC counter 0, 5, 10
+
+
+def receive_filters(contract: Contract) -> list[dict]:
+    """Kernel-side receive filters: only SYNC and VALVE_CMD (11-bit) reach the emulator."""
+    return [{"can_id": contract.message(name).frame_id, "can_mask": 0x7FF, "extended": False}
+            for name in ("SYNC", "VALVE_CMD")]
+
+
+class _Tx:
+    """One transmitted message: codec, value row in signal order, alive counter."""
+
+    __slots__ = ("codec", "row", "counter", "frame_id", "dlc")
+
+    def __init__(self, codec) -> None:
+        self.codec = codec
+        self.row = [0.0] * len(codec.signal_names)
+        self.counter = 0
+        self.frame_id = codec.frame_id
+        self.dlc = codec.dlc
+
+    def frame(self, timestamp: float) -> can.Message:
+        data = self.codec.encode(self.row, self.counter)
+        self.counter = self.counter + 1 if self.counter < 14 else 0
+        return can.Message(arbitration_id=self.frame_id, is_extended_id=False, dlc=self.dlc,
+                           data=data, timestamp=timestamp)
+
+    def skip(self) -> None:
+        """A frame that is not sent (sensor dropout) still uses up its counter value."""
+        self.counter = self.counter + 1 if self.counter < 14 else 0
+
+
+class EmulatorNode:
+    """The emulated rig on ``bus``. Call :meth:`run` (blocking) or feed :meth:`handle` /
+    :meth:`idle` yourself (tests).
+
+    Parameters
+    ----------
+    cfg : EmulatorConfig
+    bus : can.BusABC
+        Opened by the caller with :func:`receive_filters` (see ``cli.py``).
+    contract : Contract
+        The loaded DBC (``hydrarc.dbc.contract.load_contract``).
+    clock_ns : callable
+        Monotonic wall clock [ns] (``time.monotonic_ns``); injectable for tests.
+    """
+
+    def __init__(self, cfg: EmulatorConfig, bus: can.BusABC, contract: Contract,
+                 clock_ns: Callable[[], int] = time.monotonic_ns) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.clock_ns = clock_ns
+        self.lockstep = cfg.timing.mode == "lockstep"
+        self.period_ns = round(cfg.timing.period_s * 1e9)
+        self._chunk_ns = self.period_ns if self.lockstep else round(cfg.timing.realtime_max_step_s * 1e9)
+        self._hb_period_ns = round(cfg.heartbeat_period_s * 1e9)
+        self._wall_timeout_ns = round(cfg.timing.lockstep_wall_timeout_s * 1e9)
+
+        # pure parts
+        self.scenario = Scenario(cfg.scenario)
+        self.plant = make_plant(cfg.plant_model, cfg.plant)
+        self.state = self.plant.initial_state(cfg.initial_position_m)
+        self.sensors = SensorSuite(cfg.sensors, np.random.default_rng(cfg.sensors.seed), self.scenario.sensor_faults)
+        self.driver = ValveDriver(cfg.valve_driver, current_max_a=cfg.plant.current_max_a)
+        self._changes_applied = 0
+        self._valve_fault_bits = 0
+        self._next_event_s = self.scenario.next_event_s(-1.0)
+
+        # codecs, resolved once
+        m = contract.message
+        sync, cmd = m("SYNC"), m("VALVE_CMD")
+        self._sync_id, self._cmd_id = sync.frame_id, cmd.frame_id
+        self.sync_checker = FrameChecker(sync, max_counter_jump=14)  # fresh and intact is enough
+        self.cmd_checker = FrameChecker(cmd, max_counter_jump=cfg.valve_driver.max_counter_jump)
+        self._i_sync_counter = sync.index("SYNC_Counter")
+        self._i_enable = cmd.index("VALVE_CMD_Enable")
+        self._i_failsafe = cmd.index("VALVE_CMD_FailSafe")
+        self._i_current = cmd.index("VALVE_CMD_Current")
+        self._enc = _Tx(m("ENCODER"))
+        self._prs = _Tx(m("PRESSURE"))
+        self._sts = _Tx(m("VALVE_STATUS"))
+        enc, prs, sts = self._enc.codec, self._prs.codec, self._sts.codec
+        self._ie = (enc.index("ENCODER_Position"), enc.index("ENCODER_Velocity"),
+                    enc.index("ENCODER_VelocityValid"), enc.index("ENCODER_Fault"))
+        self._ip = (prs.index("PRESSURE_P1"), prs.index("PRESSURE_P2"), prs.index("PRESSURE_PS"),
+                    prs.index("PRESSURE_Fault"))
+        self._is = (sts.index("VALVE_STATUS_State"), sts.index("VALVE_STATUS_Spool"),
+                    sts.index("VALVE_STATUS_Current"), sts.index("VALVE_STATUS_FaultBits"))
+        self._hb = [(_Tx(m(name)), m(name).index(f"{name}_NodeState"))
+                    for name in ("HB_ENCODER", "HB_PRESSURE_NODE", "HB_VALVE_DRIVER")]
+
+        # time
+        self.t_ns = 0                     #: emulator (plant) time since start [ns]
+        self.cycles = 0                   #: valid SYNCs answered
+        self._started_wall_ns = clock_ns()
+        self._last_rx_wall_ns = self._started_wall_ns
+        self._next_hb_wall_ns = self._started_wall_ns
+        self._synced_since_hb = False
+        self._first_sync = True
+        self._transitions_seen = 0
+        self.sent = 0                     #: frames sent
+        self.send_errors = 0              #: frames the bus refused (counted, never raised)
+
+    # -- time and physics -------------------------------------------------------------------
+
+    @property
+    def t_s(self) -> float:
+        """Emulator time [s]."""
+        return self.t_ns * 1e-9
+
+    def _plant_input_a(self) -> float:
+        d = self.driver
+        if d.spool_offset_m:  # fail-safe offset: the spool's spring/pilot, expressed as the equivalent current
+            return d.coil_current_a + d.spool_offset_m / self.plant.params.valve_gain_m_per_a
+        return d.coil_current_a
+
+    def _scenario_events(self, t_s: float) -> None:
+        n = self.scenario.changes_applied(t_s)
+        if n != self._changes_applied:
+            self._changes_applied = n
+            self.plant = make_plant(self.cfg.plant_model, self.scenario.plant_params_at(self.cfg.plant, t_s))
+        bits = self.scenario.valve_fault_bits(t_s)
+        if bits != self._valve_fault_bits:
+            self._valve_fault_bits = bits
+            self.driver.inject_fault(bits)
+        self._next_event_s = self.scenario.next_event_s(t_s)
+
+    def advance_to(self, t_target_ns: int) -> None:
+        """Integrate the plant from :attr:`t_ns` to ``t_target_ns`` with the driver's present
+        output held, in chunks of at most one period (force and events evaluated per chunk)."""
+        chunk = self._chunk_ns
+        while self.t_ns < t_target_ns:
+            t_s = self.t_ns * 1e-9
+            if self._next_event_s is not None and t_s >= self._next_event_s:
+                self._scenario_events(t_s)
+            step_ns = min(chunk, t_target_ns - self.t_ns)
+            self.state = self.plant.step(self.state, self._plant_input_a(), self.scenario.force_n(t_s), step_ns * 1e-9)
+            self.t_ns += step_ns
+        if self._next_event_s is not None and self.t_ns * 1e-9 >= self._next_event_s:
+            self._scenario_events(self.t_ns * 1e-9)
+
+    # -- frames -----------------------------------------------------------------------------
+
+    def _send(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg)
+            self.sent += 1
+        except can.CanError:
+            self.send_errors += 1
+
+    def _send_status(self, wall_s: float) -> None:
+        out = self.plant.outputs(self.state)
+        spool = self.sensors.sample_spool(out, self.t_s)
+        if spool is None:  # LVDT dropout: the driver's status frame is missing
+            self._sts.skip()
+            return
+        row, (i_state, i_spool, i_cur, i_bits) = self._sts.row, self._is
+        d = self.driver
+        row[i_state] = int(d.state)
+        row[i_spool] = spool
+        row[i_cur] = d.coil_current_a
+        row[i_bits] = d.fault_bits
+        self._send(self._sts.frame(wall_s))
+
+    def _after_driver_input(self, wall_s: float) -> None:
+        if self.driver.transitions != self._transitions_seen:
+            self._transitions_seen = self.driver.transitions
+            self._send_status(wall_s)
+
+    def _on_sync(self, sync_counter: int, wall_ns: int) -> None:
+        if self.lockstep:
+            if self._first_sync:
+                self._first_sync = False
+            else:
+                self.advance_to(self.t_ns + self.period_ns)
+        else:
+            self.advance_to(wall_ns - self._started_wall_ns)
+        wall_s = wall_ns * 1e-9
+        self.driver.poll(self.t_ns)
+        self._after_driver_input(wall_s)
+        self.cycles += 1
+        self._synced_since_hb = True
+        t_s = self.t_s
+        out = self.plant.outputs(self.state)
+        enc = self.sensors.sample_encoder(out, t_s)
+        if enc is None:
+            self._enc.skip()
+        else:
+            row, (i_x, i_v, i_vv, i_f) = self._enc.row, self._ie
+            row[i_x], row[i_v], row[i_vv], row[i_f] = enc.position_m, enc.velocity_mps, int(enc.velocity_valid), int(enc.fault)
+            self._send(self._enc.frame(wall_s))
+        prs = self.sensors.sample_pressure(out, t_s)
+        if prs is None:
+            self._prs.skip()
+        else:
+            row, (i_p1, i_p2, i_ps, i_f) = self._prs.row, self._ip
+            row[i_p1], row[i_p2], row[i_ps], row[i_f] = prs.p1_pa, prs.p2_pa, prs.supply_pa, int(prs.fault)
+            self._send(self._prs.frame(wall_s))
+        if sync_counter in _STATUS_SYNC_COUNTERS:
+            self._send_status(wall_s)
+
+    def handle(self, msg: can.Message, wall_ns: int) -> None:
+        """One received frame (anything but SYNC and VALVE_CMD is ignored)."""
+        fid = msg.arbitration_id
+        if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+            return
+        if fid == self._sync_id:
+            self._last_rx_wall_ns = wall_ns
+            now = self.t_ns if self.lockstep else wall_ns - self._started_wall_ns
+            if self.sync_checker.check(msg.data, msg.dlc, now) == ACCEPTED:
+                self._on_sync(self.sync_checker.values[self._i_sync_counter], wall_ns)
+        elif fid == self._cmd_id:
+            self._last_rx_wall_ns = wall_ns
+            if not self.lockstep:
+                self.advance_to(wall_ns - self._started_wall_ns)
+            checker = self.cmd_checker
+            reason = checker.check(msg.data, msg.dlc, self.t_ns)
+            if reason == ACCEPTED:
+                v = checker.values
+                self.driver.on_command(bool(v[self._i_enable]), bool(v[self._i_failsafe]), v[self._i_current], self.t_ns)
+            else:
+                self.driver.on_rejected(reason, self.t_ns)
+            self._after_driver_input(wall_ns * 1e-9)
+
+    def idle(self, wall_ns: int) -> None:
+        """Periodic work between frames: real-time advance, timeouts, heartbeats."""
+        wall_s = wall_ns * 1e-9
+        if self.lockstep:
+            if (wall_ns - self._last_rx_wall_ns > self._wall_timeout_ns
+                    and self.driver.state in (ValveState.DISABLED, ValveState.ENABLED)):
+                self.driver.timeout()
+        else:
+            self.advance_to(wall_ns - self._started_wall_ns)
+            self.driver.poll(self.t_ns)
+        self._after_driver_input(wall_s)
+        if wall_ns >= self._next_hb_wall_ns:
+            self._next_hb_wall_ns += self._hb_period_ns
+            if self._next_hb_wall_ns <= wall_ns:  # we were suspended: do not burst
+                self._next_hb_wall_ns = wall_ns + self._hb_period_ns
+            self.send_heartbeats(NodeState.RUNNING, wall_s)
+            if not self._synced_since_hb:
+                self._send_status(wall_s)  # no SYNCs: keep the driver state visible
+            self._synced_since_hb = False
+
+    def send_heartbeats(self, state: NodeState, wall_s: float) -> None:
+        """HB_ENCODER, HB_PRESSURE_NODE, HB_VALVE_DRIVER (the driver reports FAULT when it is)."""
+        for k, (tx, i_state) in enumerate(self._hb):
+            node_state = state
+            if k == 2 and self.driver.state is ValveState.FAULT and state is NodeState.RUNNING:
+                node_state = NodeState.FAULT
+            tx.row[i_state] = int(node_state)
+            self._send(tx.frame(wall_s))
+
+    def _idle_wait_s(self, wall_ns: int) -> float:
+        until_hb = max(0, self._next_hb_wall_ns - wall_ns)
+        if self.lockstep:
+            return min(until_hb, self._wall_timeout_ns) * 1e-9 + 1e-4
+        return min(until_hb * 1e-9, 0.001)  # real time: poll the command timeout every ms
+
+    def run(self, should_stop: Callable[[], bool]) -> None:
+        """Serve the bus until ``should_stop()`` is true, then send STOPPING heartbeats."""
+        clock, bus, handle, idle = self.clock_ns, self.bus, self.handle, self.idle
+        self.send_heartbeats(NodeState.INIT, clock() * 1e-9)
+        while not should_stop():
+            now = clock()
+            msg = bus.recv(timeout=min(self._idle_wait_s(now), 0.1))
+            now = clock()
+            if msg is not None:
+                handle(msg, now)
+                if self.lockstep and now < self._next_hb_wall_ns:
+                    continue  # lock-step hot path: straight back to the bus
+            idle(now)
+        self.send_heartbeats(NodeState.STOPPING, clock() * 1e-9)

@@ -1,0 +1,315 @@
+"""The emulator process over python-can ``virtual`` in lock-step, in one process.
+
+A test plays the daemon: it sends SYNC and VALVE_CMD frames built with the contract codecs and
+checks every frame the emulator sends (E2E-valid, counters consecutive) and its physics against
+an independent run of the plant model with the same inputs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import threading
+
+import can
+import pytest
+
+from hydrarc.canbus import BusConfig, open_bus
+from hydrarc.dbc.contract import NodeState, ValveFaultBit, ValveState, load_contract
+from hydrarc.dbc.e2e import ACCEPTED, FrameChecker
+from hydrarc.emulator.config import EmulatorConfig, TimingConfig
+from hydrarc.emulator.node import EmulatorNode, receive_filters
+from hydrarc.emulator.plant import TwoChamberPlant
+from hydrarc.emulator.scenario import ForceProfile, ScenarioConfig
+from hydrarc.emulator.sensors import PressureSensorParams, SensorFault, SensorsConfig, SpoolSensorParams
+
+CONTRACT = load_contract()
+QUIET_SENSORS = SensorsConfig(pressure=PressureSensorParams(noise_pa=0.0), spool=SpoolSensorParams(noise_m=0.0))
+_channels = itertools.count()
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now_ns = 1_000_000_000
+
+    def __call__(self) -> int:
+        return self.now_ns
+
+
+class Rig:
+    """The emulator node and a daemon-side bus on a private virtual channel; single-threaded:
+    :meth:`pump` hands the node what the daemon sent."""
+
+    def __init__(self, **cfg_changes) -> None:
+        channel = f"hydrarc-test-emu-{next(_channels)}"
+        bus_cfg = BusConfig(interface="virtual", channel=channel)
+        cfg_changes.setdefault("sensors", QUIET_SENSORS)
+        self.cfg = dataclasses.replace(EmulatorConfig(bus=bus_cfg, timing=TimingConfig(mode="lockstep")), **cfg_changes)
+        self.node_bus = open_bus(bus_cfg, can_filters=receive_filters(CONTRACT))
+        self.daemon_bus = open_bus(bus_cfg)
+        self.clock = FakeClock()
+        self.node = EmulatorNode(self.cfg, self.node_bus, CONTRACT, clock_ns=self.clock)
+        m = CONTRACT.message
+        self.sync, self.cmd = m("SYNC"), m("VALVE_CMD")
+        self.sync_counter = itertools.cycle(range(15))
+        self.cmd_counter = itertools.cycle(range(15))
+        # daemon-side checks of everything the emulator sends: consecutive counters, valid CRC
+        self.checkers = {c.frame_id: FrameChecker(c, max_counter_jump=1) for c in
+                         (m("ENCODER"), m("PRESSURE"), m("VALVE_STATUS"), m("HB_ENCODER"),
+                          m("HB_PRESSURE_NODE"), m("HB_VALVE_DRIVER"))}
+        self.frames: list[tuple[str, dict]] = []
+        self.strict = True  # every received frame must pass the E2E check
+
+    def close(self) -> None:
+        self.node_bus.shutdown()
+        self.daemon_bus.shutdown()
+
+    def pump(self) -> None:
+        while (msg := self.node_bus.recv(timeout=0)) is not None:
+            self.node.handle(msg, self.clock())
+
+    def collect(self) -> list[tuple[str, dict]]:
+        """Frames the emulator sent since the last call, decoded; asserts each passes the E2E check."""
+        out = []
+        while (msg := self.daemon_bus.recv(timeout=0)) is not None:
+            checker = self.checkers[msg.arbitration_id]
+            reason = checker.check(msg.data, msg.dlc, self.clock())
+            assert reason == ACCEPTED or not self.strict, (checker.codec.name, reason)
+            codec = checker.codec
+            out.append((codec.name, dict(zip(codec.signal_names, codec.decode(msg.data)))))
+        self.frames.extend(out)
+        return out
+
+    def send_sync(self) -> list[tuple[str, dict]]:
+        data = self.sync.encode([0, 0], next(self.sync_counter))
+        self.daemon_bus.send(can.Message(arbitration_id=self.sync.frame_id, data=data, is_extended_id=False))
+        self.clock.now_ns += 1_000_000
+        self.pump()
+        return self.collect()
+
+    def command_bytes(self, enable: bool, current_a: float, failsafe: bool = False) -> bytes:
+        return self.cmd.encode_mapping({"VALVE_CMD_Enable": int(enable), "VALVE_CMD_FailSafe": int(failsafe),
+                                        "VALVE_CMD_Current": current_a}, next(self.cmd_counter))
+
+    def send_cmd(self, enable: bool, current_a: float, failsafe: bool = False, data: bytes | None = None):
+        data = data if data is not None else self.command_bytes(enable, current_a, failsafe)
+        self.daemon_bus.send(can.Message(arbitration_id=self.cmd.frame_id, data=data, is_extended_id=False))
+        self.pump()
+        return self.collect()
+
+    def cycle(self, enable: bool, current_a: float):
+        frames = self.send_sync()
+        return frames + self.send_cmd(enable, current_a)
+
+
+def by_name(frames, name):
+    return [v for n, v in frames if n == name]
+
+
+@pytest.fixture
+def rig():
+    r = Rig()
+    yield r
+    r.close()
+
+
+def enable(rig: Rig) -> None:
+    rig.cycle(False, 0.0)
+    rig.cycle(True, 0.0)
+    assert rig.node.driver.state is ValveState.ENABLED
+
+
+def test_sensor_frames_follow_the_plant_exactly_in_lockstep(rig):
+    """Each SYNC advances the plant one period with the current commanded in the previous
+    cycle; ENCODER/PRESSURE carry the plant state at that SYNC (quantised)."""
+    enable(rig)
+    reference = TwoChamberPlant(rig.cfg.plant)
+    s = rig.node.state  # the reference starts from the node's state after enabling (at rest)
+    assert s == reference.initial_state(0.0)
+    current = [0.01 if k < 60 else -0.004 for k in range(100)]
+    period = rig.cfg.timing.period_s
+    enc_x, ref_x = [], []
+    for k, i in enumerate(current):
+        frames = rig.send_sync()
+        if k > 0:
+            s = reference.step(s, current[k - 1], 0.0, period)
+        o = reference.outputs(s)
+        (e,) = by_name(frames, "ENCODER")
+        (p,) = by_name(frames, "PRESSURE")
+        assert abs(e["ENCODER_Position"] - o.position_m) <= 0.5e-7 + 1e-12
+        assert e["ENCODER_VelocityValid"] == 1
+        assert abs(e["ENCODER_Velocity"] - o.velocity_mps) <= 1e-5 + 1e-12
+        assert abs(p["PRESSURE_P1"] - o.p1_pa) <= 125.0 + 1e-6 and abs(p["PRESSURE_P2"] - o.p2_pa) <= 125.0 + 1e-6
+        assert abs(p["PRESSURE_PS"] - rig.cfg.plant.supply_pa) <= 125.0
+        enc_x.append(e["ENCODER_Position"])
+        ref_x.append(o.position_m)
+        rig.send_cmd(True, i)
+    # physically right: positive current drives +x, P1 > P2 while accelerating
+    assert enc_x[59] > 5e-3 and enc_x[59] > enc_x[30] > 0
+    assert rig.node.cycles == 102
+
+
+def test_valve_status_every_fifth_sync_reports_state_current_and_spool(rig):
+    enable(rig)
+    statuses = []
+    for k in range(30):
+        frames = rig.cycle(True, 0.02)
+        statuses += [(k, v) for v in by_name(frames, "VALVE_STATUS")]
+    # SYNC counter 2..31 -> counters 0, 5, 10 occur 6 times
+    assert len(statuses) == 6
+    k, last = statuses[-1]
+    assert last["VALVE_STATUS_State"] == ValveState.ENABLED
+    assert last["VALVE_STATUS_Current"] == pytest.approx(0.02, abs=1e-5)
+    assert last["VALVE_STATUS_FaultBits"] == 0
+    spool = rig.node.plant.outputs(rig.node.state).spool_m
+    assert 0 < last["VALVE_STATUS_Spool"] <= 0.0324 * 0.02
+    assert last["VALVE_STATUS_Spool"] == pytest.approx(spool, abs=rig.node.plant.params.valve_gain_m_per_a * 0.02 * 0.2)
+
+
+def test_failsafe_on_command_timeout_in_emulator_time(rig):
+    """SYNCs keep coming but VALVE_CMD stops: after the 5 ms command timeout the driver falls to
+    FAILSAFE (reported at once), drives no current and the spool returns to null."""
+    enable(rig)
+    for _ in range(20):
+        rig.cycle(True, 0.02)
+    frames = []
+    for _ in range(60):
+        frames += rig.send_sync()
+    status = by_name(frames, "VALVE_STATUS")
+    failsafe = [v for v in status if v["VALVE_STATUS_State"] == ValveState.FAILSAFE]
+    assert failsafe and failsafe[0]["VALVE_STATUS_FaultBits"] == ValveFaultBit.COMMAND_TIMEOUT
+    assert failsafe[-1]["VALVE_STATUS_Current"] == 0.0
+    assert status[0]["VALVE_STATUS_State"] == ValveState.ENABLED
+    assert abs(rig.node.plant.outputs(rig.node.state).spool_m) < 1e-6  # 60 ms ~ 9 tau_v later
+    # it stays in FAILSAFE when commands with Enable = 1 resume, and leaves on Enable 0 -> 1
+    rig.cycle(True, 0.02)
+    assert rig.node.driver.state is ValveState.FAILSAFE
+    rig.cycle(False, 0.0)
+    rig.cycle(True, 0.02)
+    assert rig.node.driver.state is ValveState.ENABLED and rig.node.driver.coil_current_a == 0.02
+
+
+@pytest.mark.parametrize("corrupt,bit", [("crc", ValveFaultBit.COMMAND_CRC), ("repeat", ValveFaultBit.COMMAND_COUNTER)])
+def test_failsafe_on_bad_crc_or_counter(rig, corrupt, bit):
+    enable(rig)
+    rig.cycle(True, 0.02)
+    rig.send_sync()
+    if corrupt == "crc":
+        good = bytearray(rig.command_bytes(True, 0.02))
+        good[3] ^= 0x10  # one flipped bit in the current
+        frames = rig.send_cmd(True, 0.02, data=bytes(good))
+    else:
+        data = rig.command_bytes(True, 0.02)
+        rig.send_cmd(True, 0.02, data=data)
+        frames = rig.send_cmd(True, 0.02, data=data)  # the same frame again: stale
+    (status,) = by_name(frames, "VALVE_STATUS")  # sent at once on the state change
+    assert status["VALVE_STATUS_State"] == ValveState.FAILSAFE
+    assert status["VALVE_STATUS_FaultBits"] == bit and status["VALVE_STATUS_Current"] == 0.0
+    assert rig.node.cmd_checker.rejected_total == 1
+
+
+def test_wall_clock_watchdog_in_lockstep_makes_a_dead_daemon_visible(rig):
+    """No SYNC or command at all: lock-step emulator time stands still, but after the wall-clock
+    timeout the driver goes FAILSAFE and the status is sent with every heartbeat."""
+    enable(rig)
+    rig.cycle(True, 0.02)
+    rig.clock.now_ns += round(0.2 * 1e9)
+    rig.node.idle(rig.clock())
+    assert rig.node.driver.state is ValveState.ENABLED
+    rig.clock.now_ns += round(0.06 * 1e9)
+    rig.node.idle(rig.clock())
+    frames = rig.collect()
+    assert rig.node.driver.state is ValveState.FAILSAFE
+    status = by_name(frames, "VALVE_STATUS")
+    assert status and status[0]["VALVE_STATUS_State"] == ValveState.FAILSAFE
+    assert status[0]["VALVE_STATUS_FaultBits"] == ValveFaultBit.COMMAND_TIMEOUT
+    for _ in range(3):
+        rig.clock.now_ns += round(0.1 * 1e9)
+        rig.node.idle(rig.clock())
+    frames = rig.collect()
+    assert len(by_name(frames, "VALVE_STATUS")) == 3 and len(by_name(frames, "HB_VALVE_DRIVER")) == 3
+
+
+def test_scenario_force_parameter_change_and_encoder_dropout():
+    scenario = ScenarioConfig(
+        forces=(ForceProfile(kind="constant", force_n=196.0, start_s=0.0, end_s=0.05),),
+        sensor_faults=(SensorFault("encoder", "dropout", 0.02, 0.025),))
+    rig = Rig(scenario=scenario)
+    rig.strict = False  # the dropout shows as a counter jump
+    try:
+        reference = TwoChamberPlant(rig.cfg.plant)
+        s = reference.initial_state()
+        encoder = []
+        for k in range(80):  # valve never enabled: spool at null, the force acts on the oil springs
+            frames = rig.send_sync()
+            if k > 0:
+                s = reference.step(s, 0.0, 196.0 if (k - 1) * 1e-3 < 0.05 else 0.0, 1e-3)
+            e = by_name(frames, "ENCODER")
+            encoder.append(e[0]["ENCODER_Position"] if e else None)
+            if e:
+                assert abs(e[0]["ENCODER_Position"] - s[0]) <= 0.5e-7 + 1e-12
+        # 196 N on k_h = 5.07e6 N/m: the piston rides around +39 um while the force acts
+        assert max(x for x in encoder[:50] if x is not None) > 50e-6
+        # dropout 20..25 ms: no frames for SYNCs at t = 20, 21, 22, 23, 24 ms; the counter jumped
+        assert [k for k, x in enumerate(encoder) if x is None] == [20, 21, 22, 23, 24]
+        assert rig.checkers[CONTRACT.message("ENCODER").frame_id].rejected_total == 1  # the counter jump seen
+    finally:
+        rig.close()
+
+
+def test_parameter_change_rebuilds_the_plant():
+    from hydrarc.emulator.scenario import ParameterChange
+
+    rig = Rig(scenario=ScenarioConfig(parameter_changes=(ParameterChange(at_s=0.01, mass_kg=250.0),)))
+    try:
+        for _ in range(12):
+            rig.send_sync()
+        assert rig.node.plant.params.mass_kg == 250.0
+        assert rig.node.plant.params.bulk_modulus_pa == rig.cfg.plant.bulk_modulus_pa
+    finally:
+        rig.close()
+
+
+def test_run_loop_heartbeats_and_clean_stop():
+    """The blocking loop in a thread, real wall clock: heartbeats at 100 ms with valid counters,
+    SYNCs answered, STOPPING heartbeats at the end."""
+    import time
+
+    channel = f"hydrarc-test-emu-{next(_channels)}"
+    bus_cfg = BusConfig(interface="virtual", channel=channel)
+    cfg = EmulatorConfig(bus=bus_cfg, timing=TimingConfig(mode="lockstep"))
+    node_bus = open_bus(bus_cfg, can_filters=receive_filters(CONTRACT))
+    daemon_bus = open_bus(bus_cfg)
+    node = EmulatorNode(cfg, node_bus, CONTRACT)
+    stop = threading.Event()
+    thread = threading.Thread(target=node.run, args=(stop.is_set,))
+    thread.start()
+    sync = CONTRACT.message("SYNC")
+    try:
+        names = []
+        t_end = time.monotonic() + 0.35
+        k = 0
+        while time.monotonic() < t_end:
+            daemon_bus.send(can.Message(arbitration_id=sync.frame_id, data=sync.encode([0, 0], k % 15), is_extended_id=False))
+            k += 1
+            time.sleep(0.005)
+        stop.set()
+        thread.join(timeout=5)
+        assert not thread.is_alive()
+        hb = CONTRACT.message("HB_ENCODER")
+        states = []
+        while (msg := daemon_bus.recv(timeout=0)) is not None:
+            codec = CONTRACT.by_frame_id[msg.arbitration_id]
+            names.append(codec.name)
+            if msg.arbitration_id == hb.frame_id:
+                states.append(codec.decode(msg.data)[codec.index("HB_ENCODER_NodeState")])
+        assert names.count("HB_ENCODER") >= 3  # INIT, RUNNING at 0, 0.1 s, ..., STOPPING
+        assert names.count("HB_PRESSURE_NODE") == names.count("HB_VALVE_DRIVER") == names.count("HB_ENCODER")
+        assert states[0] == NodeState.INIT and states[-1] == NodeState.STOPPING
+        assert NodeState.RUNNING in states
+        assert names.count("ENCODER") == node.cycles == k
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        node_bus.shutdown()
+        daemon_bus.shutdown()
