@@ -1,0 +1,86 @@
+# hydrarcd: the ARC(d) controller daemon of the servo axis.
+# Every key is optional; the values below are the defaults. Units are SI. Unknown keys are
+# rejected with their path (one line, exit 2). Reference: docs/daemon.md ("The loop").
+# PyYAML: write exponents with a sign and a decimal point (1.0e+11; "1e11" would be a string).
+
+bus:
+  interface: socketcan          # any python-can interface (tests: virtual); --interface overrides
+  channel: vcan0                # --channel overrides (a rig: can0, see docs/systemd.md)
+  bitrate: 1000000              # ignored by socketcan (set with ip link)
+
+dbc: null                       # null: the packaged dbc/hydrarc.dbc; a relative path is relative to this file
+
+loop:
+  period_s: 0.001               # control period (the paper's 1 ms)
+  timing: realtime              # realtime | lockstep (tests, VM stage); --timing overrides
+  sensor_timeout_s: 0.5         # lockstep: wall-clock wait for a cycle's samples before it runs without them
+  sample_window_s: 0.0005       # realtime: wait at most this long after SYNC for the cycle's samples
+  spin_s: 0.0002                # realtime: busy-wait before each deadline (sleep in bus.recv before that)
+  watchdog_s: 0.01              # realtime: a cycle starting this late -> SAFE (FaultCode WATCHDOG)
+  duration_s: null              # null: run until SIGTERM/SIGINT; --duration overrides
+
+controller:
+  law: arcd                     # arcd | arcs | drc | baseline; --controller overrides
+  keep_theta_hat: false         # keep theta_hat across re-enables (only if the load did not change)
+  params:                       # hydrarc.daemon.control.ControllerParams (docs: daemon/control/params.py)
+    parameter_set: r1k          # r1k: the 1 kHz set (spec §10.3); paper: as printed (needs ~0.1 ms)
+    kp_per_s: 220.0
+    k2_per_s: 220.0
+    k3_per_s: 220.0
+    k4_per_s: 220.0
+    eps2: 0.1
+    eps3: 1.0e+6
+    eps4: 1.0e+11
+    theta_min: [1.0, -1.0, 0.442]
+    theta_max: [4.0, 1.0, 1.549]
+    theta_hat0: [1.5, 0.5, 0.7]
+    delta_d_mps2: 2.0
+    current_limit_a: 0.1        # the valve's rated current; every command is clamped to it
+
+trajectory:
+  name: sine                    # sine | fast-sine | point-to-point | hold; --trajectory overrides
+  params:
+    sine: {amplitude_m: 0.05, omega_rad_s: 1.5707963267948966, offset_m: 0.0}      # paper fig. 2
+    fast_sine: {amplitude_m: 0.05, omega_rad_s: 6.283185307179586, offset_m: 0.0}  # paper fig. 5
+    point_to_point: {distance_m: 0.3, vmax_mps: 0.432, amax_mps2: 6.0}            # paper fig. 6
+    filter_poles: [400.0, 60000.0, 4.0e+6, 1.0e+8]                                # (s + 100)^4, eq. (48)
+
+sensors:
+  velocity_source: encoder      # encoder: ENCODER_Velocity when VelocityValid; estimator: from position
+  max_counter_jump: 2           # alive-counter step accepted (one lost frame in a row)
+  velocity:                     # VelocityObserver: Kalman filter on position + load pressure
+    encoder_resolution_m: 1.0e-7
+    acceleration_noise_mps2: 0.03
+    bias_rate_mps3: 1.0
+    use_pressure_model: true
+  spool:                        # SpoolEstimator: valve model on the applied current, VALVE_STATUS every 5th cycle
+    valve_gain_m_per_a: 0.0324
+    valve_tau_s: 0.00636
+
+supervisor:
+  sensor_timeout_cycles: 5      # ENCODER/PRESSURE missing longer -> SAFE
+  valve_status_timeout_cycles: 20
+  e2e_window_cycles: 1000       # E2E error budget: at most e2e_budget errors in this sliding window
+  e2e_budget: 10
+  position_min_m: -0.17         # soft limits
+  position_max_m: 0.17
+  pressure_max_pa: 13.5e+6
+  supply_min_pa: 6.0e+6
+  enable_low_cycles: 3          # Enable 0 commands before the rising edge
+  valve_enable_grace_cycles: 25
+  auto_enable: false            # true: READY -> TRACKING without an operator ENABLE (demo, tests)
+
+telemetry:                      # null: the DBC's GenMsgCycleTime; 0: not sent
+  tracking_period_s: null       # TELEM_TRACKING, 10 ms
+  theta_period_s: null          # TELEM_THETA, 50 ms
+  status_period_s: null         # TELEM_STATUS, 50 ms
+  heartbeat_period_s: null      # HB_HYDRARCD, 100 ms
+
+realtime:                       # optional; each refused setting is one warning, the daemon carries on
+  sched_fifo_priority: null     # e.g. 80 (CAP_SYS_NICE or LimitRTPRIO)
+  cpu_affinity: []              # e.g. [1]
+  mlockall: false
+  gc_freeze: false
+  gc_disable: false
+
+log_level: info                 # debug | info | warning | error

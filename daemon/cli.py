@@ -1,0 +1,186 @@
+"""``hydrarcd``: the ARC(d) controller daemon of the servo axis on a CAN bus.
+
+::
+
+    hydrarcd --config config/daemon.yaml [--interface I] [--channel C]
+             [--controller arcd|arcs|drc|baseline] [--trajectory sine|fast-sine|point-to-point|hold]
+             [--timing realtime|lockstep] [--duration S] [--summary-json PATH]
+
+Start-up order: command line, config (every key validated), DBC (loaded once), controller,
+estimators and supervisor (built in the core) -- all *before* the bus is opened, so a bad
+config or command line prints one line on stderr naming the key and the problem, exits 2 and
+sends nothing. Then: logging (journald-aware), bus, signals, optional real-time settings, the
+loop (:mod:`hydrarc.daemon.loop`).
+
+Exit status: 0 after ``--duration`` or SIGTERM/SIGINT (the fail-safe command sent first), 2 on a
+bad config / command line / DBC, 1 when the bus cannot be opened or the loop fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import signal
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from hydrarc.canbus import BusOpenError, open_bus
+from hydrarc.config import ConfigError
+
+__all__ = ["main", "build_parser", "PROG"]
+
+PROG = "hydrarcd"
+
+
+class _CommandLineError(ValueError):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line (no usage block), exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise _CommandLineError(message)
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="ARC(d) controller daemon of the hydrarc servo axis (CAN bus).")
+    p.add_argument("--config", required=True, help="daemon YAML (config/daemon.yaml)")
+    p.add_argument("--interface", help="python-can interface (overrides bus.interface)")
+    p.add_argument("--channel", help="CAN channel (overrides bus.channel)")
+    p.add_argument("--controller", choices=("arcd", "arcs", "drc", "baseline"), help="overrides controller.law")
+    p.add_argument("--trajectory", choices=("sine", "fast-sine", "point-to-point", "hold"),
+                   help="overrides trajectory.name")
+    p.add_argument("--timing", choices=("realtime", "lockstep"), help="overrides loop.timing")
+    p.add_argument("--duration", type=_seconds, metavar="S",
+                   help="run S seconds of control time, command the fail-safe, exit 0")
+    p.add_argument("--summary-json", metavar="PATH", help="write the run summary (JSON) here at the end")
+    return p
+
+
+def _write_summary(path: str, summary: dict) -> None:
+    p = Path(path)
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    tmp.replace(p)  # atomic: a reader never sees half a summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    from hydrarc.daemon.config import Overrides, load_daemon_config, resolve_dbc_path
+    from hydrarc.daemon.cycle import ControlCycle
+    from hydrarc.dbc.contract import ContractError, load_contract
+
+    try:
+        args = build_parser().parse_args(argv)
+        cfg = load_daemon_config(args.config, Overrides(
+            interface=args.interface, channel=args.channel, controller=args.controller,
+            trajectory=args.trajectory, timing=args.timing, duration_s=args.duration))
+        contract = load_contract(resolve_dbc_path(cfg, args.config))
+        core = ControlCycle(cfg, contract)
+        if args.summary_json is not None and not Path(args.summary_json).parent.is_dir():
+            raise ConfigError(f"--summary-json: folder does not exist: {Path(args.summary_json).parent}")
+    except (_CommandLineError, ConfigError, ContractError) as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # a component refused the (valid-looking) config
+        print(f"{PROG}: {args.config}: {exc}", file=sys.stderr)
+        return 2
+
+    from hydrarc.daemon.loop import DaemonLoop
+    from hydrarc.daemon.service import Notifier, apply_realtime, restore_gc, setup_logging
+
+    log = setup_logging(PROG, cfg.log_level.upper())
+    stop = {"requested": False, "loop": None}
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stop["requested"] = True
+        loop_ = stop["loop"]
+        if loop_ is not None:
+            loop_.request_stop()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        try:
+            bus = open_bus(cfg.bus, can_filters=_receive_filters(core))
+        except BusOpenError as exc:
+            log.error("%s", exc)
+            return 1
+        notifier = Notifier.from_environment(unset=True)
+        try:
+            lp = cfg.loop
+            loop = DaemonLoop(core, bus, notifier, timing=lp.timing, sensor_timeout_s=lp.sensor_timeout_s,
+                              sample_window_s=lp.sample_window_s, spin_s=lp.spin_s, watchdog_s=lp.watchdog_s)
+            stop["loop"] = loop
+            if stop["requested"]:
+                loop.request_stop()
+            log.info("%s on %s/%s, %s timing, period %g ms, %s, trajectory %s%s", cfg.controller.law,
+                     cfg.bus.interface, cfg.bus.channel, lp.timing, lp.period_s * 1e3,
+                     f"velocity from {cfg.sensors.velocity_source}", cfg.trajectory.name,
+                     f", duration {lp.duration_s:g} s" if lp.duration_s else "")
+            notifier.status(f"starting; {core.status_text()}")
+            applied = apply_realtime(cfg.realtime, log) if cfg.realtime.any else None
+            if applied is not None:
+                log.info("real-time settings: %s", applied.describe())
+            try:
+                result = loop.run(lp.max_cycles)
+            except Exception:
+                log.exception("control loop failed; fail-safe command sent")
+                return 1
+            finally:
+                if applied is not None:
+                    restore_gc(applied)
+            summary = core.summary()
+            summary["deadline_misses"] = result.timing.deadline_misses
+            summary["timing"] = {
+                "mode": lp.timing, "skipped_cycles": result.timing.skipped_cycles,
+                "watchdog_misses": result.timing.watchdog_misses,
+                "max_cycle_s": result.timing.max_cycle_ns * 1e-9,
+                "max_compute_s": result.timing.max_compute_ns * 1e-9,
+                "max_jitter_s": result.timing.max_jitter_ns * 1e-9,
+            }
+            summary["stop_reason"] = result.reason
+            summary["send_errors"] = loop.send_errors
+            summary["sd_notify"] = {"sent": notifier.sent, "errors": notifier.send_errors}
+            log.info("stopped (%s) after %d cycles: %s; max |e| %s m, rms %s m, deadline misses %d",
+                     result.reason, result.cycles, summary["state"], _fmt(summary["max_abs_error_m"]),
+                     _fmt(summary["rms_error_m"]), result.timing.deadline_misses)
+            if args.summary_json is not None:
+                try:
+                    _write_summary(args.summary_json, summary)
+                except OSError as exc:
+                    log.error("cannot write the summary %s: %s", args.summary_json, exc.strerror)
+                    return 1
+            return 0
+        finally:
+            bus.shutdown()
+            notifier.close()
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def _fmt(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.3g}"
+
+
+def _receive_filters(core) -> list[dict]:
+    """Kernel-side filters: only the frames the daemon reads reach it."""
+    return [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in sorted(core.checkers)]
+
+
+if __name__ == "__main__":
+    sys.exit(main())

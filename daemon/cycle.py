@@ -1,0 +1,660 @@
+"""The pure per-cycle core of hydrarcd: frames in, valve command and telemetry out.
+
+No bus, no clock, no signals: the shell (:mod:`hydrarc.daemon.loop`) passes every received
+frame to :meth:`ControlCycle.on_frame` with its receive time ``now_ns`` and calls, once per
+control period::
+
+    sync = core.begin_cycle(k, now_ns)        # SYNC payload; opens the cycle's sample window
+    ... core.on_frame(arbitration_id, data, dlc, now_ns) for each received frame ...
+    cmd  = core.compute(t_s, now_ns)          # VALVE_CMD payload; core.outbox: due telemetry
+    core.note_cycle_timing(cycle_ns, deadline_misses)
+
+so that tests replay exact frame streams through it without sleeping.
+
+Per cycle (docs/daemon.md, "The loop"):
+
+1. Frames: dispatched by frame ID through a dict built at start-up to one
+   :class:`hydrarc.dbc.e2e.FrameChecker` per message (DLC, CRC-8, alive counter, ranges). A
+   rejected frame is counted by reason and never used. Freshness: a sample belongs to cycle ``k``
+   only if it is accepted between ``begin_cycle(k)`` and ``compute`` (the sensors latch on SYNC
+   and answer at once); one arriving outside that window is counted as late and not used; the
+   last of several in one window is used.
+2. State: ``x1`` = ENCODER_Position; ``x2`` = ENCODER_Velocity when
+   ``sensors.velocity_source`` is ``encoder`` and VelocityValid is 1, else the
+   :class:`~hydrarc.daemon.estimation.VelocityObserver` (Kalman filter on the position and the
+   load pressure); ``PL = P1 - P2`` (``x3 = PL/Sc3``); spool from the
+   :class:`~hydrarc.daemon.estimation.SpoolEstimator` on the applied current, corrected by
+   VALVE_STATUS_Spool every 5th cycle (``x4 = xv/Sc4``). The controller takes them in SI and
+   scales them itself (``Controller.step``).
+3. Control: while the supervisor is in TRACKING and the valve drives the current (Enable 1), the
+   initialisation filter (eq. 48) gives ``ref`` and the controller the current; on the first such
+   cycle the filter starts with the Lemma-1 conditions (eq. 49) from the measured state.
+4. Supervisor (:class:`~hydrarc.daemon.supervisor.Supervisor`, pure state machine): sample ages,
+   E2E errors, faults, limits, the controller output, the loop watchdog and operator commands ->
+   state and the VALVE_CMD Enable/FailSafe bits. The current sent is the controller's only while
+   ``supervisor.drive``, else 0, and always clamped to ``controller.params.current_limit_a``.
+5. Telemetry: TELEM_TRACKING / THETA / STATUS and HB_HYDRARCD when due
+   (:mod:`hydrarc.daemon.telemetry`), collected in :attr:`ControlCycle.outbox`.
+
+Hot path: preallocated value rows and a reused outbox list; no lookups by name, no dicts built,
+no logging (the shell logs state changes once, from :attr:`ControlCycle.state_changed`).
+"""
+
+from __future__ import annotations
+
+import math
+from array import array
+
+from hydrarc.daemon.config import DaemonConfig
+from hydrarc.daemon.control import make_controller
+from hydrarc.daemon.estimation import SpoolEstimator, VelocityObserver
+from hydrarc.daemon.supervisor import NEVER, Supervisor, SupervisorInputs
+from hydrarc.daemon.telemetry import TelemetryFrames, cycles_for_period
+from hydrarc.daemon.trajectory import HoldTarget, InitialisationFilter, PointToPoint, make_desired
+from hydrarc.dbc.contract import (
+    Contract, ControllerId, DaemonState, FaultCode, NodeState, OperatorCommand, TrajectoryId,
+)
+from hydrarc.dbc.e2e import FrameChecker, next_counter
+
+__all__ = ["ControlCycle", "TRAJECTORY_IDS", "CONTROLLER_IDS", "FINAL_WINDOW_S"]
+
+#: trajectory name (config, CLI) <-> TrajectoryId (DBC)
+TRAJECTORY_IDS: dict[str, TrajectoryId] = {
+    "hold": TrajectoryId.HOLD, "sine": TrajectoryId.SINE, "fast-sine": TrajectoryId.FAST_SINE,
+    "point-to-point": TrajectoryId.POINT_TO_POINT,
+}
+_TRAJECTORY_NAMES = {v: k for k, v in TRAJECTORY_IDS.items()}
+CONTROLLER_IDS: dict[str, ControllerId] = {
+    "arcd": ControllerId.ARCD, "arcs": ControllerId.ARCS, "drc": ControllerId.DRC,
+    "baseline": ControllerId.BASELINE,
+}
+
+#: ``final_max_abs_error_m`` of the summary: the last second of tracking
+FINAL_WINDOW_S = 1.0
+
+_NODE_STATE = {
+    DaemonState.INIT: NodeState.INIT, DaemonState.WAIT_SENSORS: NodeState.INIT,
+    DaemonState.READY: NodeState.RUNNING, DaemonState.TRACKING: NodeState.RUNNING,
+    DaemonState.SAFE: NodeState.FAULT,
+}
+
+
+class ControlCycle:
+    """The per-cycle core (see the module docstring).
+
+    Parameters
+    ----------
+    cfg : DaemonConfig
+        The validated configuration.
+    contract : Contract
+        The loaded DBC (:func:`hydrarc.dbc.load_contract`), loaded once by the caller.
+
+    Attributes (read by the shell and by tests)
+    -------------------------------------------
+    outbox : list[tuple[int, bytes]]
+        Frames to send after VALVE_CMD this cycle (telemetry), reused every cycle.
+    state_changed : bool
+        The supervisor changed state in the last :meth:`compute` (the shell logs it, STATUS=).
+    sensors_seen : bool
+        A complete valid set of samples has arrived (READY=1).
+    cycles, tracking_cycles, deadline_misses, late_frames, surplus_frames, ignored_frames,
+    foreign_frames : int
+    supervisor, controller, checkers (frame ID -> FrameChecker)
+    """
+
+    def __init__(self, cfg: DaemonConfig, contract: Contract) -> None:
+        self.cfg = cfg
+        self.contract = contract
+        self.period_s = cfg.loop.period_s
+        self.period_ns = int(round(self.period_s * 1e9))
+        jump = cfg.sensors.max_counter_jump
+
+        # -- codecs and signal positions (start-up only) --------------------------------------
+        sync = contract.message("SYNC")
+        cmd = contract.message("VALVE_CMD")
+        enc = contract.message("ENCODER")
+        pres = contract.message("PRESSURE")
+        vs = contract.message("VALVE_STATUS")
+        op = contract.message("OPERATOR_CMD")
+        self._sync_codec, self._cmd_codec = sync, cmd
+        self.sync_frame_id = sync.frame_id
+        self.valve_cmd_frame_id = cmd.frame_id
+        self._sync_row = [0] * len(sync.signal_names)
+        self._sync_counter = 0
+        self._cmd_row = [0.0] * len(cmd.signal_names)
+        self._cmd_counter = 0
+        self._i_cmd_enable = cmd.index("VALVE_CMD_Enable")
+        self._i_cmd_failsafe = cmd.index("VALVE_CMD_FailSafe")
+        self._i_cmd_current = cmd.index("VALVE_CMD_Current")
+        self._i_enc_pos = enc.index("ENCODER_Position")
+        self._i_enc_vel = enc.index("ENCODER_Velocity")
+        self._i_enc_vvalid = enc.index("ENCODER_VelocityValid")
+        self._i_enc_fault = enc.index("ENCODER_Fault")
+        self._i_p1 = pres.index("PRESSURE_P1")
+        self._i_p2 = pres.index("PRESSURE_P2")
+        self._i_ps = pres.index("PRESSURE_PS")
+        self._i_p_fault = pres.index("PRESSURE_Fault")
+        self._i_vs_state = vs.index("VALVE_STATUS_State")
+        self._i_vs_spool = vs.index("VALVE_STATUS_Spool")
+        self._i_op_cmd = op.index("OPERATOR_CMD_Command")
+        self._i_op_traj = op.index("OPERATOR_CMD_Trajectory")
+        self._i_op_target = op.index("OPERATOR_CMD_Target")
+
+        # -- receivers: one checker per message, dispatched by frame ID -----------------------
+        self._ck_enc = FrameChecker(enc, jump)
+        self._ck_pres = FrameChecker(pres, jump)
+        self._ck_vs = FrameChecker(vs, jump)
+        self._ck_op = FrameChecker(op, check_sequence=False)
+        self.checkers: dict[int, FrameChecker] = {
+            enc.frame_id: self._ck_enc, pres.frame_id: self._ck_pres, vs.frame_id: self._ck_vs,
+            op.frame_id: self._ck_op}
+        self._dispatch = {enc.frame_id: self._on_encoder, pres.frame_id: self._on_pressure,
+                          vs.frame_id: self._on_valve_status, op.frame_id: self._on_operator}
+        self.node_states: dict[str, int] = {}
+        for name in ("HB_ENCODER", "HB_PRESSURE_NODE", "HB_VALVE_DRIVER"):
+            codec = contract.message(name)
+            ck = FrameChecker(codec, jump)
+            self.checkers[codec.frame_id] = ck
+            self._dispatch[codec.frame_id] = self._make_heartbeat_handler(ck, codec.index(f"{name}_NodeState"))
+        own = {sync.frame_id, cmd.frame_id}
+        for name in ("TELEM_TRACKING", "TELEM_THETA", "TELEM_STATUS", "HB_HYDRARCD"):
+            own.add(contract.message(name).frame_id)
+        self._own_ids = frozenset(own)
+
+        # -- the law, the trajectory, the estimators, the supervisor --------------------------
+        self.law = cfg.controller.law
+        self.controller = make_controller(self.law, cfg.controller.params)
+        self._controller_id = int(CONTROLLER_IDS[self.law])
+        self._current_limit_a = cfg.controller.params.current_limit_a
+        self._keep_theta = cfg.controller.keep_theta_hat
+        self._traj_params = cfg.trajectory.params
+        self._poles = cfg.trajectory.params.filter_poles
+        self.supervisor = Supervisor(cfg.supervisor, trajectory=TRAJECTORY_IDS[cfg.trajectory.name])
+        self.inputs = SupervisorInputs()
+        self._velocity_from_encoder = cfg.sensors.velocity_source == "encoder"
+        self.velocity_observer = VelocityObserver(cfg.sensors.velocity)
+        self.spool_estimator = SpoolEstimator(cfg.sensors.spool)
+        self._sensor_timeout = cfg.supervisor.sensor_timeout_cycles
+        self._status_timeout = cfg.supervisor.valve_status_timeout_cycles
+
+        # -- telemetry ------------------------------------------------------------------------
+        t = cfg.telemetry
+
+        def every(period: float | None, name: str) -> int:
+            p = contract.message(name).cycle_time_s if period is None else period
+            return 0 if not p else cycles_for_period(p, self.period_s)
+
+        self.telemetry = TelemetryFrames(contract, (
+            every(t.tracking_period_s, "TELEM_TRACKING"), every(t.theta_period_s, "TELEM_THETA"),
+            every(t.status_period_s, "TELEM_STATUS"), every(t.heartbeat_period_s, "HB_HYDRARCD")))
+        self.outbox: list[tuple[int, bytes]] = []
+
+        # -- per-cycle state ------------------------------------------------------------------
+        self.cycle_index = -1
+        self.cycles = 0
+        self._window_open = False
+        self._status_expected = False
+        self._enc_fresh = self._pres_fresh = self._vs_fresh = False
+        self._position_m = 0.0
+        self._velocity_enc_mps = 0.0
+        self._velocity_valid = False
+        self._enc_fault = 0
+        self._p1_pa = self._p2_pa = self._ps_pa = 0.0
+        self._p_fault = 0
+        self._valve_state = 0
+        self._spool_meas_m = 0.0
+        self._vs_event = False
+        self._e2e_errors = 0
+        self._pending_cmd = OperatorCommand.NONE
+        self._pending_traj = 0
+        self._pending_target = 0.0
+        self._watchdog_missed = False
+        self._applied_current_a = 0.0
+        self._engaged = False
+        self._filter: InitialisationFilter | None = None
+        self._motion = None
+        self._switch_pending = False
+        self._target_set = False
+        self._seen_seq = 0
+        self._seen_traj = self.supervisor.trajectory
+        self._seen_target = self.supervisor.target_m
+        self.desired_m = math.nan
+        self.error_m = math.nan
+        self.velocity_mps = 0.0
+        self.spool_m = 0.0
+        self.current_a = 0.0
+        self.state_changed = False
+        self.sensors_seen = False
+        self.internal_error = ""
+        self._stopped = False
+
+        # -- counters and run statistics ------------------------------------------------------
+        self.deadline_misses = 0
+        self._max_cycle_ns = 0
+        self.late_frames = 0
+        self.surplus_frames = 0
+        self.ignored_frames = 0
+        self.foreign_frames = 0
+        self.tracking_cycles = 0
+        self._sum_sq_error = 0.0
+        self._max_abs_error = 0.0
+        self._max_abs_current = 0.0
+        n_final = max(1, int(round(FINAL_WINDOW_S / self.period_s)))
+        self._final_abs_error = array("d", bytes(8 * n_final))
+        self._final_pos = 0
+        self._final_filled = 0
+        self._final_state: DaemonState | None = None
+        self._final_fault: FaultCode | None = None
+
+    # ================================================================== frames in
+    def tx_frames(self) -> list[tuple[int, int]]:
+        """``(frame_id, dlc)`` of every frame this core produces (the shell preallocates them)."""
+        out = [(self._sync_codec.frame_id, self._sync_codec.dlc), (self._cmd_codec.frame_id, self._cmd_codec.dlc)]
+        out += [(s.frame_id, s.codec.dlc) for s in self.telemetry.streams]
+        return out
+
+    def on_frame(self, arbitration_id: int, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
+        """One received classic 11-bit data frame. Never raises; every outcome is counted."""
+        handler = self._dispatch.get(arbitration_id)
+        if handler is not None:
+            handler(data, dlc, now_ns)
+        elif arbitration_id in self._own_ids:
+            self.foreign_frames += 1  # another node sending on our identifiers (or our own echo)
+        else:
+            self.ignored_frames += 1
+
+    def on_foreign_frame(self) -> None:
+        """An error, remote or extended-ID frame (not part of the contract): counted, ignored."""
+        self.foreign_frames += 1
+
+    def _accept(self, ck: FrameChecker, data: bytes | bytearray, dlc: int, now_ns: int) -> bool:
+        lost = ck.lost
+        if ck.check(data, dlc, now_ns):
+            self._e2e_errors += 1
+            return False
+        self._e2e_errors += ck.lost - lost
+        return True
+
+    def _on_encoder(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
+        ck = self._ck_enc
+        if not self._accept(ck, data, dlc, now_ns):
+            return
+        if not self._window_open:
+            self.late_frames += 1
+            return
+        if self._enc_fresh:
+            self.surplus_frames += 1
+        self._enc_fresh = True
+        v = ck.values
+        self._position_m = v[self._i_enc_pos]
+        self._velocity_enc_mps = v[self._i_enc_vel]
+        self._velocity_valid = v[self._i_enc_vvalid] == 1
+        self._enc_fault = v[self._i_enc_fault]
+
+    def _on_pressure(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
+        ck = self._ck_pres
+        if not self._accept(ck, data, dlc, now_ns):
+            return
+        if not self._window_open:
+            self.late_frames += 1
+            return
+        if self._pres_fresh:
+            self.surplus_frames += 1
+        self._pres_fresh = True
+        v = ck.values
+        self._p1_pa = v[self._i_p1]
+        self._p2_pa = v[self._i_p2]
+        self._ps_pa = v[self._i_ps]
+        self._p_fault = v[self._i_p_fault]
+
+    def _on_valve_status(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
+        ck = self._ck_vs
+        if not self._accept(ck, data, dlc, now_ns):
+            return
+        v = ck.values
+        self._valve_state = v[self._i_vs_state]
+        if not self._window_open:
+            # the driver also reports every state change at once (after a VALVE_CMD): its state
+            # counts for the next cycle, its spool sample (not taken at a SYNC) is not used
+            self._vs_event = True
+            return
+        if self._vs_fresh:
+            self.surplus_frames += 1
+        self._vs_fresh = True
+        self._spool_meas_m = v[self._i_vs_spool]
+
+    def _on_operator(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
+        ck = self._ck_op
+        if not self._accept(ck, data, dlc, now_ns):
+            return
+        v = ck.values
+        command = v[self._i_op_cmd]
+        if command == OperatorCommand.NONE:
+            return
+        # one command per cycle reaches the supervisor; a second one in the same cycle replaces
+        # it (operators send events ms apart; hydrarcctl sends one frame per process)
+        self._pending_cmd = command
+        self._pending_traj = v[self._i_op_traj]
+        self._pending_target = v[self._i_op_target]
+
+    def _make_heartbeat_handler(self, ck: FrameChecker, i_state: int):
+        name = ck.codec.name
+
+        def on_heartbeat(data: bytes | bytearray, dlc: int, now_ns: int) -> None:
+            if self._accept(ck, data, dlc, now_ns):
+                self.node_states[name] = ck.values[i_state]  # existing key after the first: no growth
+
+        return on_heartbeat
+
+    @property
+    def samples_complete(self) -> bool:
+        """All samples of the current cycle are in (VALVE_STATUS only on every 5th SYNC)."""
+        return self._enc_fresh and self._pres_fresh and (self._vs_fresh or not self._status_expected)
+
+    # ================================================================== the cycle
+    def begin_cycle(self, cycle_index: int, now_ns: int) -> bytes:  # noqa: ARG002 (pure: time only recorded)
+        """Open cycle ``cycle_index``'s sample window; returns the SYNC payload to send now."""
+        self.cycle_index = cycle_index
+        self._window_open = True
+        self._enc_fresh = self._pres_fresh = self._vs_fresh = False
+        counter = self._sync_counter
+        self._status_expected = counter % 5 == 0  # the valve driver answers SYNC 0, 5 and 10
+        self._sync_counter = next_counter(counter)
+        return self._sync_codec.encode(self._sync_row, counter)
+
+    def loop_watchdog_miss(self) -> None:
+        """The shell found this cycle starting later than the loop watchdog allows."""
+        self._watchdog_missed = True
+
+    def note_cycle_timing(self, cycle_ns: int, deadline_misses: int) -> None:
+        """Timing of the cycle just finished (SYNC sent -> VALVE_CMD sent), for TELEM_STATUS."""
+        if cycle_ns > self._max_cycle_ns:
+            self._max_cycle_ns = cycle_ns
+        self.deadline_misses = deadline_misses
+
+    def compute(self, t_s: float, now_ns: int) -> bytes:
+        """Close the sample window, run estimators, law and supervisor; returns VALVE_CMD.
+
+        ``t_s`` is the control time of this cycle's samples (cycle index x period). The due
+        telemetry frames are in :attr:`outbox` afterwards. Never raises: an unexpected error
+        trips the supervisor (INTERNAL_ERROR) and the fail-safe command is returned.
+        """
+        self._window_open = False
+        self.outbox.clear()
+        self.cycles += 1
+        try:
+            return self._compute(t_s, now_ns)
+        except Exception as exc:  # noqa: BLE001 -- a bug must end in fail-safe, not a dead loop
+            if not self.internal_error:
+                self.internal_error = f"{type(exc).__name__}: {exc}"
+            self.supervisor.trip(FaultCode.INTERNAL_ERROR)
+            self._engaged = False
+            self._applied_current_a = 0.0
+            self.current_a = 0.0
+            self.state_changed = True
+            self.outbox.clear()
+            return self.failsafe_payload()
+
+    def _compute(self, t_s: float, now_ns: int) -> bytes:
+        inp = self.inputs
+        sup = self.supervisor
+        # -- sample ages and values for the supervisor ----------------------------------------
+        enc_fresh, pres_fresh, vs_fresh = self._enc_fresh, self._pres_fresh, self._vs_fresh
+        if enc_fresh:
+            inp.encoder_age_cycles = 0
+        elif inp.encoder_age_cycles != NEVER:
+            inp.encoder_age_cycles += 1
+        if pres_fresh:
+            inp.pressure_age_cycles = 0
+        elif inp.pressure_age_cycles != NEVER:
+            inp.pressure_age_cycles += 1
+        if vs_fresh or self._vs_event:
+            self._vs_event = False
+            inp.valve_status_age_cycles = 0
+        elif inp.valve_status_age_cycles != NEVER:
+            inp.valve_status_age_cycles += 1
+        inp.e2e_errors_total = self._e2e_errors
+        inp.encoder_fault = self._enc_fault == 1
+        inp.pressure_fault = self._p_fault == 1
+        inp.valve_state = self._valve_state
+        position_m = self._position_m
+        inp.position_m = position_m
+        inp.p1_pa = self._p1_pa
+        inp.p2_pa = self._p2_pa
+        inp.supply_pa = self._ps_pa
+        if self._pending_cmd != OperatorCommand.NONE:
+            inp.command = self._pending_cmd
+            inp.command_trajectory = self._pending_traj
+            inp.command_target_m = self._pending_target
+            self._pending_cmd = OperatorCommand.NONE
+        if not self.sensors_seen and inp.encoder_age_cycles <= self._sensor_timeout \
+                and inp.pressure_age_cycles <= self._sensor_timeout \
+                and inp.valve_status_age_cycles <= self._status_timeout:
+            self.sensors_seen = True
+
+        # -- state estimate: x2 measured or observed, spool modelled and corrected -------------
+        load_pressure_pa = self._p1_pa - self._p2_pa
+        v_obs = self.velocity_observer.update(t_s, position_m if enc_fresh else math.nan,
+                                              load_pressure_pa if pres_fresh else math.nan)
+        if self._velocity_from_encoder and enc_fresh and self._velocity_valid:
+            velocity_mps = self._velocity_enc_mps
+        else:
+            velocity_mps = v_obs
+        spool_m = self.spool_estimator.update(t_s, self._applied_current_a,
+                                              self._spool_meas_m if vs_fresh else None)
+        self.velocity_mps = velocity_mps
+        self.spool_m = spool_m
+
+        # -- the law, while the valve drives our current --------------------------------------
+        u_a = 0.0
+        if sup.state == DaemonState.TRACKING and sup.drive:
+            if not self._engaged:
+                self._engage(t_s, position_m, velocity_mps, load_pressure_pa, spool_m)
+            elif self._switch_pending:
+                self._switch_motion(t_s)
+            ref = self._filter.ref(t_s)  # type: ignore[union-attr]
+            u_a = self.controller.step(position_m, velocity_mps, load_pressure_pa, spool_m, ref, self.period_s)
+            self.desired_m = ref[0]
+            self.error_m = e = position_m - ref[0]
+            self.tracking_cycles += 1
+            ae = e if e >= 0.0 else -e
+            if ae == ae:
+                self._sum_sq_error += e * e
+                if ae > self._max_abs_error:
+                    self._max_abs_error = ae
+                buf = self._final_abs_error
+                buf[self._final_pos] = ae
+                self._final_pos = self._final_pos + 1 if self._final_pos + 1 < len(buf) else 0
+                if self._final_filled < len(buf):
+                    self._final_filled += 1
+        else:
+            self._engaged = False
+            self.desired_m = position_m
+            self.error_m = 0.0
+
+        # -- supervisor -> valve command ------------------------------------------------------
+        inp.output_current_a = u_a
+        inp.watchdog_missed = self._watchdog_missed
+        self._watchdog_missed = False
+        sup.update(now_ns, inp)
+        self.state_changed = sup.state_changed
+        if sup.selection_seq != self._seen_seq:
+            self._note_selection()
+        current_a = u_a if sup.drive else 0.0
+        lim = self._current_limit_a
+        if current_a != current_a:  # NaN (the supervisor has tripped on it: drive is off)
+            current_a = 0.0
+        elif current_a > lim:
+            current_a = lim
+        elif current_a < -lim:
+            current_a = -lim
+        if not sup.drive:
+            self._engaged = False
+        self._applied_current_a = current_a
+        self.current_a = current_a
+        ac = current_a if current_a >= 0.0 else -current_a
+        if ac > self._max_abs_current:
+            self._max_abs_current = ac
+        payload = self._encode_command(sup.valve_enable, sup.command_failsafe, current_a)
+        self._queue_telemetry(self.cycle_index)
+        return payload
+
+    # ------------------------------------------------------------------ trajectory
+    def _make_motion(self, trajectory: TrajectoryId, start_m: float, t_s: float):
+        p = self._traj_params
+        if trajectory == TrajectoryId.HOLD:
+            hold = HoldTarget(start_m, p.point_to_point.vmax_mps, p.point_to_point.amax_mps2)
+            if self._target_set:
+                hold.move_to(self.supervisor.target_m, t_s)
+            return hold
+        if trajectory == TrajectoryId.POINT_TO_POINT and self._target_set:
+            q = p.point_to_point
+            return PointToPoint(start_m, self.supervisor.target_m - start_m, q.vmax_mps, q.amax_mps2, t_s)
+        return make_desired(_TRAJECTORY_NAMES[trajectory], p, start_m=start_m, t0_s=t_s)
+
+    def _engage(self, t_s: float, position_m: float, velocity_mps: float, load_pressure_pa: float,
+                spool_m: float) -> None:
+        """First driven cycle of a TRACKING episode: reset the law, start the filter (eq. 49)."""
+        ctrl = self.controller
+        if self._keep_theta and ctrl.theta_raw is not None:
+            ctrl.reset(ctrl.theta_raw)
+        else:
+            ctrl.reset()
+        self._motion = self._make_motion(self.supervisor.trajectory, position_m, t_s)
+        self._filter = InitialisationFilter(self._motion, self._poles)
+        self._filter.start(t_s, ctrl.lemma1_initial_derivs(position_m, velocity_mps, load_pressure_pa, spool_m))
+        self._switch_pending = False
+        self._engaged = True
+
+    def _note_selection(self) -> None:
+        sup = self.supervisor
+        self._seen_seq = sup.selection_seq
+        if sup.target_m != self._seen_target:
+            self._target_set = True
+        if sup.trajectory != self._seen_traj or sup.target_m != self._seen_target:
+            self._switch_pending = self._engaged
+        self._seen_traj = sup.trajectory
+        self._seen_target = sup.target_m
+
+    def _switch_motion(self, t_s: float) -> None:
+        """Operator selected another motion or target while tracking: continue from the
+        current reference (the new filter starts at the old filter's x1d..x1d''' at ``t_s``)."""
+        old = self._filter.ref(t_s)  # type: ignore[union-attr]
+        sup = self.supervisor
+        motion = self._motion
+        if sup.trajectory == TrajectoryId.HOLD and isinstance(motion, HoldTarget) \
+                and self._seen_traj == TrajectoryId.HOLD:
+            motion.move_to(sup.target_m, t_s)  # the planner continues its own motion
+        else:
+            self._motion = self._make_motion(sup.trajectory, old[0], t_s)
+            self._filter = InitialisationFilter(self._motion, self._poles)
+        self._filter.start(t_s, (old[0], old[1], old[2], old[3]))  # type: ignore[union-attr]
+        self._switch_pending = False
+
+    # ------------------------------------------------------------------ frames out
+    def _encode_command(self, enable: int, failsafe: int, current_a: float) -> bytes:
+        row = self._cmd_row
+        row[self._i_cmd_enable] = enable
+        row[self._i_cmd_failsafe] = failsafe
+        row[self._i_cmd_current] = current_a
+        counter = self._cmd_counter
+        self._cmd_counter = next_counter(counter)
+        return self._cmd_codec.encode(row, counter)
+
+    def failsafe_payload(self) -> bytes:
+        """VALVE_CMD with Enable 0, FailSafe 1, current 0 (next alive counter)."""
+        self._applied_current_a = 0.0
+        return self._encode_command(0, 1, 0.0)
+
+    def _queue_telemetry(self, k: int) -> None:
+        tm = self.telemetry
+        out = self.outbox
+        sup = self.supervisor
+        if tm.tracking.due(k):
+            out.append((tm.tracking.frame_id, tm.encode_tracking(self.desired_m, self.error_m)))
+        if tm.theta.due(k):
+            out.append((tm.theta.frame_id, tm.encode_theta(self.controller.theta_hat)))
+        if tm.status.due(k):
+            out.append((tm.status.frame_id, tm.encode_status(
+                sup.state, self._controller_id, sup.trajectory, sup.fault, self.deadline_misses,
+                self._max_cycle_ns * 1e-9)))
+            self._max_cycle_ns = 0  # CycleTime: the longest since the previous TELEM_STATUS
+        if tm.heartbeat.due(k):
+            out.append((tm.heartbeat.frame_id, tm.encode_heartbeat(_NODE_STATE[sup.state])))
+
+    def begin_shutdown(self) -> None:
+        """Stop: :attr:`outbox` holds the fail-safe VALVE_CMD, a last TELEM_STATUS and a
+        STOPPING heartbeat. The summary keeps the state and fault of the last control cycle."""
+        sup = self.supervisor
+        if not self._stopped:
+            self._final_state = sup.state
+            self._final_fault = sup.fault
+            self._stopped = True
+        sup.trip(FaultCode.SHUTDOWN)
+        self._engaged = False
+        self.current_a = 0.0
+        self.outbox.clear()
+        tm = self.telemetry
+        self.outbox.append((self.valve_cmd_frame_id, self.failsafe_payload()))
+        self.outbox.append((tm.status.frame_id, tm.encode_status(
+            sup.state, self._controller_id, sup.trajectory, sup.fault, self.deadline_misses,
+            self._max_cycle_ns * 1e-9)))
+        self.outbox.append((tm.heartbeat.frame_id, tm.encode_heartbeat(NodeState.STOPPING)))
+
+    # ------------------------------------------------------------------ reporting
+    @property
+    def in_safe(self) -> bool:
+        return self.supervisor.state == DaemonState.SAFE
+
+    def status_text(self) -> str:
+        """One line for ``STATUS=`` and the log: state, fault, law, trajectory."""
+        sup = self.supervisor
+        text = (f"state {sup.state.name}, fault {sup.fault.name}, controller {self.law}, "
+                f"trajectory {_TRAJECTORY_NAMES[sup.trajectory]}")
+        if self.internal_error:
+            text += f", internal error: {self.internal_error}"
+        return text
+
+    def rejected_by_message(self) -> dict[str, dict[str, int]]:
+        """Rejected frames: message name -> reason name -> count (non-zero only)."""
+        out: dict[str, dict[str, int]] = {}
+        for ck in self.checkers.values():
+            reasons = ck.rejected_by_reason()
+            if reasons:
+                out[ck.codec.name] = reasons
+        return out
+
+    def summary(self) -> dict:
+        """The run summary (keys of docs/interfaces.md, plus diagnostics)."""
+        sup = self.supervisor
+        state = self._final_state if self._final_state is not None else sup.state
+        fault = self._final_fault if self._final_fault is not None else sup.fault
+        n = self.tracking_cycles
+        filled = self._final_filled
+        buf = self._final_abs_error
+        theta = self.controller.theta_hat
+        return {
+            "max_abs_error_m": self._max_abs_error if n else None,
+            "rms_error_m": math.sqrt(self._sum_sq_error / n) if n else None,
+            "final_max_abs_error_m": max(buf[:filled]) if filled else None,
+            "theta_hat_final": list(theta) if theta is not None else None,
+            "deadline_misses": self.deadline_misses,
+            "cycles": self.cycles,
+            "state": state.name,
+            "fault": fault.name,
+            "rejected": self.rejected_by_message(),
+            "max_abs_current_a": self._max_abs_current,
+            "controller": self.law,
+            "trajectory": _TRAJECTORY_NAMES[sup.trajectory],
+            "tracking_cycles": n,
+            "period_s": self.period_s,
+            "final_window_s": min(FINAL_WINDOW_S, filled * self.period_s),
+            "lost_frames": {ck.codec.name: ck.lost for ck in self.checkers.values() if ck.lost},
+            "late_frames": self.late_frames,
+            "surplus_frames": self.surplus_frames,
+            "ignored_frames": self.ignored_frames,
+            "foreign_frames": self.foreign_frames,
+            "commands_accepted": sup.commands_accepted,
+            "commands_refused": sup.commands_refused,
+            "internal_error": self.internal_error or None,
+        }

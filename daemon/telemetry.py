@@ -1,0 +1,141 @@
+"""The daemon's telemetry and heartbeat frames, encoded at their configured rates (pure).
+
+TELEM_TRACKING (desired position x1d, tracking error x1 - x1d), TELEM_THETA (theta_hat),
+TELEM_STATUS (supervisor state, controller, trajectory, fault code, deadline misses, longest
+cycle time since the previous TELEM_STATUS) and HB_HYDRARCD (node state) are what
+``candump -L vcan0 > run.log`` records of a run; ``python -m cantools decode dbc/hydrarc.dbc``
+and ``hydrarc-plot`` read them back.
+
+Each frame is due every ``n`` control cycles (its period divided by the control period, at least
+1) at a fixed phase, so that the four streams never pile up in one cycle: TELEM_TRACKING at phase
+0, TELEM_THETA 1, TELEM_STATUS 2, HB_HYDRARCD 3 (each modulo its own ``n``). Nothing here
+allocates per cycle beyond the payload ``bytes`` the codec returns; the value rows are
+preallocated lists in the DBC's signal order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from hydrarc.dbc.contract import Contract, MessageCodec
+from hydrarc.dbc.e2e import next_counter
+
+__all__ = ["TelemetryStream", "TelemetryFrames", "cycles_for_period"]
+
+
+def cycles_for_period(period_s: float, control_period_s: float) -> int:
+    """Number of control cycles between two frames of a stream with ``period_s`` (at least 1)."""
+    return max(1, int(round(period_s / control_period_s)))
+
+
+class TelemetryStream:
+    """One cyclic frame the daemon sends: codec, preallocated value row, counter, schedule.
+
+    ``every_cycles`` 0 disables the stream. :meth:`due` is one modulo; :meth:`encode` fills in
+    the alive counter (0..14, +1 per frame) and the CRC.
+    """
+
+    __slots__ = ("codec", "frame_id", "row", "every_cycles", "phase", "counter")
+
+    def __init__(self, codec: MessageCodec, every_cycles: int, phase: int) -> None:
+        self.codec = codec
+        self.frame_id = codec.frame_id
+        self.row = [0.0] * len(codec.signal_names)
+        self.every_cycles = every_cycles
+        self.phase = phase % every_cycles if every_cycles > 0 else 0
+        self.counter = 0
+
+    def due(self, cycle_index: int) -> bool:
+        n = self.every_cycles
+        return n > 0 and cycle_index % n == self.phase
+
+    def encode(self) -> bytes:
+        """The payload of the current :attr:`row` with the next alive counter."""
+        data = self.codec.encode(self.row, self.counter)
+        self.counter = next_counter(self.counter)
+        return data
+
+
+def _finite(v: float) -> float:
+    """Telemetry must never raise on a NaN (the codec would): non-finite values go out as 0."""
+    return v if math.isfinite(v) else 0.0
+
+
+@dataclass(frozen=True)
+class _Indices:
+    desired: int
+    error: int
+    theta: tuple[int, int, int]
+    state: int
+    controller: int
+    trajectory: int
+    fault: int
+    misses: int
+    cycle_time: int
+    node_state: int
+
+
+class TelemetryFrames:
+    """The four daemon-sent streams, with the signal positions looked up once at start-up.
+
+    Parameters
+    ----------
+    contract : Contract
+        The loaded DBC.
+    every_cycles : (tracking, theta, status, heartbeat)
+        Cycles between frames of each stream (0 = off); see :func:`cycles_for_period`.
+    """
+
+    def __init__(self, contract: Contract, every_cycles: tuple[int, int, int, int]) -> None:
+        tr = contract.message("TELEM_TRACKING")
+        th = contract.message("TELEM_THETA")
+        st = contract.message("TELEM_STATUS")
+        hb = contract.message("HB_HYDRARCD")
+        self.tracking = TelemetryStream(tr, every_cycles[0], 0)
+        self.theta = TelemetryStream(th, every_cycles[1], 1)
+        self.status = TelemetryStream(st, every_cycles[2], 2)
+        self.heartbeat = TelemetryStream(hb, every_cycles[3], 3)
+        self.streams = (self.tracking, self.theta, self.status, self.heartbeat)
+        self._i = _Indices(
+            desired=tr.index("TELEM_TRACKING_Desired"), error=tr.index("TELEM_TRACKING_Error"),
+            theta=(th.index("TELEM_THETA_Theta1"), th.index("TELEM_THETA_Theta2"), th.index("TELEM_THETA_Theta3")),
+            state=st.index("TELEM_STATUS_State"), controller=st.index("TELEM_STATUS_Controller"),
+            trajectory=st.index("TELEM_STATUS_Trajectory"), fault=st.index("TELEM_STATUS_FaultCode"),
+            misses=st.index("TELEM_STATUS_DeadlineMisses"), cycle_time=st.index("TELEM_STATUS_CycleTime"),
+            node_state=hb.index("HB_HYDRARCD_NodeState"))
+
+    # Each encoder writes its row and returns the payload; the caller decides when (``due``).
+
+    def encode_tracking(self, desired_m: float, error_m: float) -> bytes:
+        row = self.tracking.row
+        row[self._i.desired] = _finite(desired_m)
+        row[self._i.error] = _finite(error_m)
+        return self.tracking.encode()
+
+    def encode_theta(self, theta_hat: tuple[float, float, float] | None) -> bytes:
+        row = self.theta.row
+        i1, i2, i3 = self._i.theta
+        if theta_hat is None:  # the baseline has no estimates: 0 as the DBC comment says
+            row[i1] = row[i2] = row[i3] = 0.0
+        else:
+            row[i1] = _finite(theta_hat[0])
+            row[i2] = _finite(theta_hat[1])
+            row[i3] = _finite(theta_hat[2])
+        return self.theta.encode()
+
+    def encode_status(self, state: int, controller: int, trajectory: int, fault: int,
+                      deadline_misses: int, cycle_time_s: float) -> bytes:
+        row = self.status.row
+        i = self._i
+        row[i.state] = state
+        row[i.controller] = controller
+        row[i.trajectory] = trajectory
+        row[i.fault] = fault
+        row[i.misses] = deadline_misses if deadline_misses < 65535 else 65535  # saturating (DBC)
+        row[i.cycle_time] = _finite(cycle_time_s)
+        return self.status.encode()
+
+    def encode_heartbeat(self, node_state: int) -> bytes:
+        self.heartbeat.row[self._i.node_state] = node_state
+        return self.heartbeat.encode()
