@@ -179,7 +179,12 @@ def test_piston_stops_at_the_end_stop(plant_cls, sign):
     s, out = run(plant, plant.initial_state(0.1 * sign), 0.1 * sign, 0.0, 0.5)
     stop = p.position_max_m if sign > 0 else p.position_min_m
     x = [o.position_m for o in out]
-    assert max(abs(v) for v in x) < abs(stop) + 1e-3  # penetration: impact at ~1 m/s on 1e8 N/m
+    v_impact = max(abs(o.velocity_mps) for o in out)
+    assert v_impact > 0.9  # a real impact: ~1 m/s at full current
+    # penetration below the undamped bound: kinetic energy plus the full hydraulic force on the stop spring
+    k = p.stop_stiffness_n_per_m
+    bound_m = v_impact * math.sqrt(p.mass_kg / k) + 2 * p.area_m2 * p.supply_pa / k
+    assert abs(stop) < max(abs(v) for v in x) < abs(stop) + bound_m
     assert out[-1].position_m == pytest.approx(stop, abs=p.area_m2 * p.supply_pa / p.stop_stiffness_n_per_m * 1.01)
     assert abs(out[-1].velocity_mps) < 1e-6
     # stalled against the stop with the valve open: the pressure drop settles at +-Ps
@@ -234,7 +239,7 @@ def test_closed_valve_is_passive(plant_cls):
 @pytest.mark.parametrize("plant_cls", PLANTS)
 def test_integrator_error_against_a_ten_times_finer_step(plant_cls):
     """Sine current with a 196 N force step (the paper's scenario b levels), 1 s: the default
-    sub-step (0.25 ms) against 25 us. Measured: 0.56 nm position, 6.4e-8 m/s, 2.7 Pa."""
+    sub-step (0.5 ms) against 50 us. Measured: 0.81 nm position, 1.05e-7 m/s, 3.7 Pa."""
     coarse = plant_cls()
     fine = plant_cls(dataclasses.replace(coarse.params, max_substep_s=coarse.params.max_substep_s / 10))
     sc, sf = coarse.initial_state(), fine.initial_state()
@@ -252,6 +257,30 @@ def test_integrator_error_against_a_ten_times_finer_step(plant_cls):
     assert err_x < 5e-9    # << the 0.1 um encoder resolution
     assert err_v < 5e-7
     assert err_p < 50.0    # << the 250 Pa transducer resolution
+
+
+@pytest.mark.parametrize("plant_cls", PLANTS)
+def test_end_stop_impact_and_stall_against_a_ten_times_finer_step(plant_cls):
+    """Full current into the stop (impact at ~1 m/s), 55 ms stalled there with the valve wide
+    open (the stiff case: ROS2 steps), then driven away. Fixed steps place the impact within a
+    sub-step: measured 0.13 mm / 0.03 m/s right after the impact, a 20 um position offset
+    that remains; the velocity afterwards agrees to 2e-8 m/s."""
+    coarse = plant_cls()
+    fine = plant_cls(dataclasses.replace(coarse.params, max_substep_s=coarse.params.max_substep_s / 10))
+    sc, sf = coarse.initial_state(0.1), fine.initial_state(0.1)
+    stiff_periods = 0
+    err = []
+    for k in range(300):
+        i = 0.1 if k < 150 else -0.05
+        sc, sf = coarse.step(sc, i, 0.0, DT_S), fine.step(sf, i, 0.0, DT_S)
+        stiff_periods += coarse.substeps_for(sc, DT_S)[1]
+        err.append((abs(sc[0] - sf[0]), abs(sc[1] - sf[1])))
+    assert stiff_periods > 30                             # the stall took the stiff path
+    assert coarse.substeps_for(sc, DT_S) == (2, False)    # and free motion the RK4 path
+    assert max(e[0] for e in err) < 5e-4 and max(e[1] for e in err) < 0.1
+    assert max(e[0] for e in err[130:150]) < 2e-5         # stalled at the stop
+    assert max(e[1] for e in err[250:]) < 1e-6            # moving away again
+    assert abs(coarse.outputs(sc).velocity_mps) > 0.4
 
 
 def test_step_is_deterministic_and_dt_split_invariant():

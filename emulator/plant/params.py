@@ -54,8 +54,10 @@ class PlantParams:
                                          doc="Fc*tanh(v/vc) replaces Fc*sgn(v): vc [m/s]")
     position_min_m: float = spec(-0.175, doc="end stop at the chamber-1 end [m]")
     position_max_m: float = spec(0.175, doc="end stop at the chamber-2 end [m]")
-    stop_stiffness_n_per_m: float = spec(1.0e8, gt=0.0, doc="end-stop contact stiffness [N/m]")
-    stop_damping_n_per_mps: float = spec(1.0e5, ge=0.0, doc="end-stop contact damping [N/(m/s)]")
+    # end stop with a cushion: 0.35 mm at A*Ps, damping ratio 0.47 with 100 kg; a stiffer stop
+    # makes the impact instant (ms) depend more on where it falls within a sub-step
+    stop_stiffness_n_per_m: float = spec(1.0e7, gt=0.0, doc="end-stop contact stiffness [N/m]")
+    stop_damping_n_per_mps: float = spec(3.0e4, ge=0.0, doc="end-stop contact damping [N/(m/s)]")
     # hydraulics, eqs. (2)-(3) per chamber
     bulk_modulus_pa: float = spec(_BULK_MODULUS_PA, gt=0.0, doc="effective bulk modulus beta_e [Pa]")
     volume_1_mid_m3: float = spec(_VOLUME_MID_M3, gt=0.0, doc="V01: chamber 1 + hose at x = 0 [m^3]")
@@ -74,7 +76,7 @@ class PlantParams:
     current_max_a: float = spec(0.1, gt=0.0, doc="rated current: the driver saturates |i| here [A]")
     spool_max_m: float = spec(3.5e-3, gt=0.0, doc="mechanical spool stroke |xv| <= this [m]")
     # integration
-    max_substep_s: float = spec(2.5e-4, gt=0.0, le=1e-2, doc="largest RK4 sub-step [s]")
+    max_substep_s: float = spec(5e-4, gt=0.0, le=1e-2, doc="largest RK4 sub-step [s]")
     stiffness_step_factor: float = spec(1.0, gt=0.0, le=2.5,
                                         doc="sub-step h <= factor / lambda_local (RK4 stable to 2.78)")
 

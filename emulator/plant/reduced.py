@@ -57,14 +57,14 @@ class PaperReducedPlant(PlantBase):
                      + end_stop_force(x, v, x_lo, x_hi, k_stop, c_stop) + force_n)
             return (v, force * inv_m, dpl, spool_rate(xv, current_a, kv, tau, xv_max))
 
-        def rate_bound(s: State) -> float:
+        def rate_bound(s: State) -> tuple[float, float]:
+            """(mechanical + spool, load-pressure self-relaxation) rate bounds [1/s]."""
             x, _v, pl, xv = s
             dp = 0.5 * (ps - pl) if xv >= 0.0 else 0.5 * (ps + pl)
-            lam = (hyd_rate + friction_rate + spool_rate_bound
-                   + comp * (0.5 * kq * abs(xv) * orifice_flow_shape_slope(dp - pt, p_t) + ctm))
+            lam = hyd_rate + friction_rate + spool_rate_bound
             if x < x_lo or x > x_hi:
                 lam += stop_rate
-            return lam
+            return lam, comp * (0.5 * kq * abs(xv) * orifice_flow_shape_slope(dp - pt, p_t) + ctm)
 
         def limit(s: State) -> State:
             x, v, pl, xv = s
@@ -74,6 +74,7 @@ class PaperReducedPlant(PlantBase):
             return s
 
         self._deriv, self._rate_bound, self._limit = deriv, rate_bound, limit
+        self._scale = (1e-3, 1e-3, 1e5, 1e-5)  # m, m/s, Pa..., m: finite-difference scales
 
     def initial_state(self, position_m: float = 0.0) -> State:
         """At rest at ``position_m`` [m], spool at null, ``PL = 0``."""

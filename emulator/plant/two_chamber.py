@@ -38,6 +38,9 @@ class TwoChamberPlant(PlantBase):
         kq, p_t, ps, pt, pv = p.orifice_coeff, p.orifice_transition_pa, p.supply_pa, p.tank_pa, p.vapour_pa
         kv, tau, xv_max = p.valve_gain_m_per_a, p.valve_time_constant_s, p.spool_max_m
         inv_m = 1.0 / m
+        # never divide by an empty chamber, even deep in an end stop (the post-init check keeps
+        # the chambers non-empty at the stops; this floor only guards absurd penetrations)
+        v_floor = 1e-3 * min(v01, v02)
         beta_a2_over_m = beta * a * a / m
         friction_rate = (b + (fc + fs) / vc) / m
         stop_rate = math.sqrt(k_stop / m) + c_stop / m
@@ -47,8 +50,10 @@ class TwoChamberPlant(PlantBase):
             x, v, p1, p2, xv = s
             q1, q2 = valve_flows(xv, p1, p2, ps, pt, kq, p_t)
             q_leak = ctm * (p1 - p2)
-            dp1 = beta / (v01 + a * x) * (q1 - a * v - q_leak)
-            dp2 = beta / (v02 - a * x) * (q2 + a * v + q_leak)
+            v1 = v01 + a * x
+            v2 = v02 - a * x
+            dp1 = beta / (v1 if v1 > v_floor else v_floor) * (q1 - a * v - q_leak)
+            dp2 = beta / (v2 if v2 > v_floor else v_floor) * (q2 + a * v + q_leak)
             # cavitation: a chamber at the vapour floor does not depressurise further
             if p1 <= pv and dp1 < 0.0:
                 dp1 = 0.0
@@ -58,11 +63,14 @@ class TwoChamberPlant(PlantBase):
                      + end_stop_force(x, v, x_lo, x_hi, k_stop, c_stop) + force_n)
             return (v, force * inv_m, dp1, dp2, spool_rate(xv, current_a, kv, tau, xv_max))
 
-        def rate_bound(s: State) -> float:
+        def rate_bound(s: State) -> tuple[float, float]:
+            """(mechanical + spool, chamber-pressure self-relaxation) rate bounds [1/s]."""
             x, _v, p1, p2, xv = s
-            v1 = v01 + a * x
-            v2 = v02 - a * x
+            v1 = max(v01 + a * x, v_floor)
+            v2 = max(v02 - a * x, v_floor)
             lam = math.sqrt(beta_a2_over_m * (1.0 / v1 + 1.0 / v2)) + friction_rate + spool_rate_bound
+            if x < x_lo or x > x_hi:
+                lam += stop_rate
             kx = kq * abs(xv)
             if xv >= 0.0:
                 g1 = orifice_flow_shape_slope(ps - p1, p_t)
@@ -70,10 +78,7 @@ class TwoChamberPlant(PlantBase):
             else:
                 g1 = orifice_flow_shape_slope(p1 - pt, p_t)
                 g2 = orifice_flow_shape_slope(ps - p2, p_t)
-            lam += beta * max((kx * g1 + ctm) / v1, (kx * g2 + ctm) / v2)
-            if x < x_lo or x > x_hi:
-                lam += stop_rate
-            return lam
+            return lam, beta * max((kx * g1 + ctm) / v1, (kx * g2 + ctm) / v2)
 
         def limit(s: State) -> State:
             x, v, p1, p2, xv = s
@@ -83,6 +88,7 @@ class TwoChamberPlant(PlantBase):
             return s
 
         self._deriv, self._rate_bound, self._limit = deriv, rate_bound, limit
+        self._scale = (1e-3, 1e-3, 1e5, 1e5, 1e-5)  # m, m/s, Pa..., m: finite-difference scales
 
     def initial_state(self, position_m: float = 0.0) -> State:
         """At rest at ``position_m`` [m], spool at null, ``P1 = P2 = Ps/2`` (``PL = 0``)."""
