@@ -22,13 +22,19 @@ pressure that the planned acceleration needs. Velocity feed-forward through the 
 orifice equation (with the measured ``PL``) removes the velocity lag of a P loop; ``tau_v xd''``
 cancels the valve's first-order lag to first order.
 
-Tuning method (``hydrarc.sim.baseline_tuning``; figures in ``docs/paper-reproduction.md``):
-``Kp`` for ``zeta ~ 0.7`` of the hydraulic mode (``Kp = 1.4 omega_h / ((4 beta_e/Vt) A) = 2.1e-8``),
-then the largest ``Kx`` that keeps a 6 dB gain margin of the linearised loop sampled at 1 ms with
-zero-order hold, confirmed and refined by a grid search of ``(Kx, Kp)`` on the offline nonlinear
-model for the four paper scenarios. ``Ki = 0``: with the feed-forward and the high-passed
-pressure feedback the loop has no steady error under a constant force (the flow a steady force
-needs is only the leakage), and an integrator measurably worsened the transients in the search.
+Tuning method (``python -m hydrarc.sim.baseline_tuning``; table in ``docs/paper-reproduction.md``):
+a grid over ``Kx`` (50-550 1/s), ``Kp`` (1e-8-1.2e-7), ``Ki`` (0 or 0.1 Kx^2) and the high-pass
+time constant (0.05, 0.2, 1 s); a candidate is admissible if the linearised loop (valve lag,
+orifice, compressibility, mass, 1 ms zero-order hold, the controller's discrete states) keeps
+a **6 dB gain margin**; among the admissible ones the winner minimises the geometric mean over
+the four paper scenarios (offline nonlinear model, 2 s each) of the maximum tracking error.
+Result: ``Kx = 300 1/s``, ``Kp = 6e-8 m/(s Pa)``, ``T = 1 s``, ``Ki = 0`` (gain margin 2.03, on
+the constraint: the loop is as stiff as the margin allows). The integrator lost in every
+pairing: with the feed-forward and the pressure feedback the steady error under a constant
+force is already small, and the extra phase lag costs margin. Note the valve bandwidth
+(``1/tau_v = 157 rad/s``) is below the hydraulic mode, so pressure feedback through the valve
+cannot damp that mode as the textbook ``zeta = (4 beta_e/Vt) A Kp/(2 omega_h)`` suggests; the
+gain margin, not a damping target, is what limits the gains.
 The baseline is given the *nominal* plant (m = 100 kg, 4 beta_e/Vt), i.e. more prior knowledge
 than the ARC's initial estimate -- it is not detuned to flatter ARC.
 """

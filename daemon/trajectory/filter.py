@@ -24,7 +24,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-__all__ = ["InitialisationFilter", "companion_expm", "PAPER_POLES", "DesiredMotion"]
+__all__ = ["InitialisationFilter", "companion_expm", "expm", "PAPER_POLES", "DesiredMotion"]
 
 #: p1..p4 of eq. (48): (s + 100)^4
 PAPER_POLES = (400.0, 6.0e4, 4.0e6, 1.0e8)
@@ -36,8 +36,8 @@ class DesiredMotion(Protocol):
     def derivs(self, t_s: float) -> tuple[float, float, float, float, float]: ...
 
 
-def _expm(a: np.ndarray) -> np.ndarray:
-    """Matrix exponential by scaling and squaring of a Taylor series (small, balanced matrices)."""
+def expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of a Taylor series (small, well-balanced matrices)."""
     norm = float(np.max(np.sum(np.abs(a), axis=1)))
     s = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
     b = a / (2.0 ** s)
@@ -60,7 +60,7 @@ def companion_expm(poles: Sequence[float], dt_s: float) -> np.ndarray:
     ac[0, 1] = ac[1, 2] = ac[2, 3] = 1.0
     ac[3, :] = [-p4, -p3, -p2, -p1]
     bal = (ac * d[np.newaxis, :]) / d[:, np.newaxis]  # D^-1 Ac D
-    return (_expm(bal * dt_s) * d[:, np.newaxis]) / d[np.newaxis, :]
+    return (expm(bal * dt_s) * d[:, np.newaxis]) / d[np.newaxis, :]
 
 
 class InitialisationFilter:

@@ -1,0 +1,162 @@
+"""How the baseline's gains were chosen (run it to redo the tuning; prints the tables).
+
+Method (documented in ``docs/paper-reproduction.md``):
+
+1. **Linear stability margin.** The loop is linearised at rest (``PL = 0``, flow gain
+   ``Kq = (Cd w/sqrt rho) sqrt(Ps)``; the flow linearisation of the baseline cancels ``Kq``):
+   valve lag, orifice, chamber compressibility, mass, sampled at ``T = 1 ms`` with a
+   zero-order hold, the baseline's high-pass pressure feedback and integrator as discrete
+   states. :func:`gain_margin` scales the feedback part of the controller by ``g`` and finds
+   the largest ``g`` with all closed-loop eigenvalues inside the unit circle (bisection).
+   A candidate is admissible if ``g_max >= 2`` (a 6 dB gain margin, the usual requirement).
+2. **Search on the offline nonlinear model.** For every admissible ``(Kx, Kp, Ki)`` of a grid,
+   the four paper scenarios (shortened to 2 s; the first second holds every transient) run on
+   the paper's reduced plant with ideal sensors; the objective is the geometric mean over the
+   scenarios of the maximum tracking error (each scenario counts equally, whatever its scale).
+
+The winner is the default of :class:`hydrarc.daemon.control.params.BaselineParams`.
+
+    .venv/bin/python -m hydrarc.sim.baseline_tuning [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+
+import numpy as np
+
+from hydrarc.daemon.control import BaselineParams, ControllerParams, LawPlantConstants
+from hydrarc.daemon.trajectory.filter import expm
+
+__all__ = ["closed_loop_matrix", "gain_margin", "search"]
+
+
+def closed_loop_matrix(bp: BaselineParams, pc: LawPlantConstants, period_s: float, loop_gain: float = 1.0) -> np.ndarray:
+    """Discrete closed-loop state matrix of the linearised baseline loop (regulation, ref = 0).
+
+    State ``z = [x, v, PL, xv, hp_prev, PL_prev, I]`` scaled as ``[1e-3 m, 0.1 m/s, 1e6 Pa,
+    1e-4 m, 1e6 Pa, 1e6 Pa, 1e-5 m s]`` for conditioning; ``loop_gain`` multiplies the
+    controller's feedback current.
+    """
+    m, a, b = pc.mass_kg, pc.ram_area_m2, pc.viscous_n_s_per_m
+    comp, ctm = pc.four_beta_e_over_vt_pa_per_m3, pc.leakage_m5_per_n_s
+    kq = pc.cd_w_over_sqrt_rho * math.sqrt(pc.supply_pa)
+    kv, tau = pc.valve_gain_m_per_a, pc.valve_tau_s
+    # continuous plant [x, v, PL, xv], input i
+    ac = np.array([[0.0, 1.0, 0.0, 0.0],
+                   [0.0, -b / m, a / m, 0.0],
+                   [0.0, -comp * a, -comp * ctm, comp * kq],
+                   [0.0, 0.0, 0.0, -1.0 / tau]])
+    bc = np.array([0.0, 0.0, 0.0, kv / tau])
+    scale = np.array([1e-3, 0.1, 1e6, 1e-4])
+    acs = ac * scale[np.newaxis, :] / scale[:, np.newaxis]
+    bcs = bc / scale
+    aug = np.zeros((5, 5))
+    aug[:4, :4] = acs * period_s
+    aug[:4, 4] = bcs * period_s
+    e = expm(aug)
+    phi, gam = e[:4, :4], e[:4, 4]
+    # controller: hp = a_hp hp_prev + PL - PL_prev; v_cmd = -Kx x + Ki I - Kp hp; i = A v_cmd/(Kv Kq)
+    a_hp = math.exp(-period_s / bp.pressure_highpass_s)
+    sx, sp, si = 1e-3, 1e6, 1e-5
+    ig = loop_gain * a / (kv * kq)
+    # hp[k] as a row over z (scaled units of 1e6 Pa)
+    hp_row = np.array([0.0, 0.0, 1.0, 0.0, a_hp, -1.0, 0.0])
+    i_row = ig * (-bp.position_gain_per_s * sx * np.eye(7)[0]
+                  + bp.integral_gain_per_s2 * si * np.eye(7)[6]
+                  - bp.pressure_feedback_m_per_s_per_pa * sp * hp_row)
+    cl = np.zeros((7, 7))
+    cl[:4, :4] = phi
+    cl[:4, :] += np.outer(gam, i_row)
+    cl[4, :] = hp_row
+    cl[5, 2] = 1.0
+    cl[6, 6] = 1.0
+    cl[6, 0] = -period_s * sx / si  # I[k+1] = I[k] + T e, e = -x
+    return cl
+
+
+def gain_margin(bp: BaselineParams, pc: LawPlantConstants, period_s: float = 1e-3) -> float:
+    """Largest loop-gain multiplier with a stable linearised loop (0 if unstable at 1)."""
+    n = 7 if bp.integral_gain_per_s2 > 0.0 else 6  # without Ki the integrator state is decoupled
+
+    def stable(g: float) -> bool:
+        cl = closed_loop_matrix(bp, pc, period_s, g)[:n, :n]
+        return float(np.max(np.abs(np.linalg.eigvals(cl)))) < 1.0
+
+    if not stable(1.0):
+        return 0.0
+    lo, hi = 1.0, 2.0
+    while stable(hi):
+        lo, hi = hi, hi * 2.0
+        if hi > 1e4:
+            return math.inf
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return lo
+
+
+def _objective(bp: BaselineParams, duration_s: float) -> tuple[float, dict[str, float]]:
+    from hydrarc.sim.runner import SCENARIOS, SimConfig, simulate, summarize
+
+    cfg = SimConfig(controller=ControllerParams(baseline=bp))
+    maxima = {}
+    for name in SCENARIOS:
+        s = summarize(simulate(name, "baseline", cfg, duration_s=duration_s))
+        maxima[name] = s["max_abs_error_m"]
+    geo = math.exp(sum(math.log(v) for v in maxima.values()) / len(maxima))
+    return geo, maxima
+
+
+def search(quick: bool = False, duration_s: float = 2.0) -> list[tuple[float, BaselineParams, float, dict]]:
+    """Grid search (see module docstring); returns (objective, params, gain margin, maxima) sorted."""
+    pc = LawPlantConstants()
+    base = BaselineParams()
+    kxs = (70.0, 150.0, 300.0) if quick else (50.0, 100.0, 150.0, 220.0, 300.0, 400.0, 550.0)
+    kps = (2e-8, 4e-8) if quick else (1e-8, 2e-8, 4e-8, 6e-8, 8e-8, 1.2e-7)
+    kis = (0.0,) if quick else (0.0, 0.1)
+    thps = (0.2,) if quick else (0.05, 0.2, 1.0)
+    out = []
+    for kx in kxs:
+        for kp in kps:
+            for ki_rel in kis:
+                for thp in thps:
+                    bp = dataclasses.replace(base, position_gain_per_s=kx, pressure_feedback_m_per_s_per_pa=kp,
+                                             integral_gain_per_s2=ki_rel * kx * kx, pressure_highpass_s=thp)
+                    gm = gain_margin(bp, pc)
+                    if gm < 2.0:
+                        continue
+                    geo, maxima = _objective(bp, duration_s)
+                    out.append((geo, bp, gm, maxima))
+    out.sort(key=lambda r: r[0])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description="Tune the baseline: 6 dB linear gain margin + offline search")
+    ap.add_argument("--quick", action="store_true", help="a 6-point grid instead of 252 points")
+    args = ap.parse_args()
+    pc = LawPlantConstants()
+    print("linear gain margin (x) of P + velocity FF + dynamic pressure feedback at T = 1 ms:")
+    print("   Kx \\ Kp " + " ".join(f"{kp:9.1e}" for kp in (0.0, 0.5e-8, 1e-8, 2e-8, 3e-8, 4e-8)))
+    for kx in (10.0, 20.0, 40.0, 70.0, 100.0, 150.0):
+        row = []
+        for kp in (0.0, 0.5e-8, 1e-8, 2e-8, 3e-8, 4e-8):
+            bp = dataclasses.replace(BaselineParams(), position_gain_per_s=kx, pressure_feedback_m_per_s_per_pa=kp,
+                                     integral_gain_per_s2=0.0)
+            row.append(gain_margin(bp, pc))
+        print(f"  {kx:6.0f}    " + " ".join(f"{g:9.2f}" for g in row))
+    results = search(quick=args.quick)
+    print(f"\n{len(results)} admissible candidates (gain margin >= 2); best 10 by geometric-mean max error:")
+    print("   Kx [1/s]   Kp [m/(s Pa)]  Ki [1/s^2]  T_hp [s]   GM     geo-mean    "
+          + "  ".join(f"{n:>16s}" for n in results[0][3]))
+    for geo, bp, gm, maxima in results[:10]:
+        print(f"  {bp.position_gain_per_s:7.0f}   {bp.pressure_feedback_m_per_s_per_pa:10.2e}   "
+              f"{bp.integral_gain_per_s2:9.1f}  {bp.pressure_highpass_s:7.3f}  {gm:5.2f}   {geo:.3e}   "
+              + "  ".join(f"{v:16.3e}" for v in maxima.values()))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,115 @@
+"""``hydrarc-sim``: the paper's section-4 scenarios in one process, no bus.
+
+::
+
+    hydrarc-sim --scenario sine|sine-disturbance|fast-sine|point-to-point|all
+                --controller arcd|arcs|drc|baseline|all
+                [--plant paper|two-chamber] [--sensors ideal|realistic] [--duration S]
+                [--parameter-set r1k|paper] [--period S] [--config FILE] [--json] [--plot DIR]
+
+``--json`` prints one JSON object per line and controller (keys: scenario, controller,
+max_abs_error_m, rms_error_m, final_max_abs_error_m, max_abs_current_a,
+max_abs_load_pressure_pa, theta_hat_final, theta_hat_min, theta_hat_max, theta_within_bounds;
+the theta keys are null for the baseline). Without ``--json`` a table. A bad command line or
+config: one line on stderr, exit status 2, nothing run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from typing import NoReturn, Sequence
+
+from hydrarc.config import ConfigError, load_config
+
+from .runner import SCENARIOS, SimConfig, simulate, summarize
+
+__all__ = ["main", "build_parser"]
+
+CONTROLLERS = ("arcd", "arcs", "drc", "baseline")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"hydrarc-sim: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="hydrarc-sim", description="Offline closed loop of the paper's section-4 scenarios.")
+    p.add_argument("--scenario", required=True, choices=(*SCENARIOS, "all"))
+    p.add_argument("--controller", required=True, choices=(*CONTROLLERS, "all"))
+    p.add_argument("--plant", default="paper", choices=("paper", "two-chamber"))
+    p.add_argument("--sensors", default="ideal", choices=("ideal", "realistic"))
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="simulated time [s] (default: 4.5 for the sines, 2.0 for point-to-point)")
+    p.add_argument("--parameter-set", choices=("r1k", "paper"), default=None,
+                   help="controller parameter set (default: the config's, r1k)")
+    p.add_argument("--period", type=float, default=None, metavar="S", help="control period [s] (default 0.001)")
+    p.add_argument("--config", default=None, metavar="FILE", help="YAML with any of the SimConfig sections")
+    p.add_argument("--json", action="store_true", help="one JSON object per line and controller")
+    p.add_argument("--plot", default=None, metavar="DIR", help="write PNG figures into DIR")
+    return p
+
+
+def _fail(message: str) -> NoReturn:
+    sys.stderr.write(f"hydrarc-sim: {message}\n")
+    raise SystemExit(2)
+
+
+def _table_row(s: dict) -> str:
+    th = s["theta_hat_final"]
+    ths = "[" + ", ".join(f"{v:.3f}" for v in th) + "]" if th is not None else "-"
+    inb = {True: "yes", False: "NO", None: "-"}[s["theta_within_bounds"]]
+    return (f"{s['scenario']:17s} {s['controller']:9s} {s['max_abs_error_m']:10.3e} {s['rms_error_m']:10.3e} "
+            f"{s['final_max_abs_error_m']:10.3e} {s['max_abs_current_a']:8.4f} "
+            f"{s['max_abs_load_pressure_pa'] / 1e6:8.3f}  {ths:24s} {inb}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = load_config(SimConfig, args.config) if args.config else SimConfig()
+    except ConfigError as exc:
+        _fail(str(exc))
+    if args.parameter_set is not None:
+        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, parameter_set=args.parameter_set))
+    if args.period is not None:
+        if not (math.isfinite(args.period) and 0.0 < args.period <= 0.01):
+            _fail(f"--period: must be in (0, 0.01] s, got {args.period!r}")
+        cfg = dataclasses.replace(cfg, period_s=args.period)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 2 * cfg.period_s):
+        _fail(f"--duration: must be a finite time of at least two periods, got {args.duration!r}")
+    scenarios = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
+    controllers = list(CONTROLLERS) if args.controller == "all" else [args.controller]
+    if not args.json:
+        print(f"{'scenario':17s} {'controller':9s} {'max|e1| m':>10s} {'rms e1 m':>10s} {'final m':>10s} "
+              f"{'max|i| A':>8s} {'max|PL|':>8s}  {'theta_hat final':24s} in box")
+    for sc in scenarios:
+        results = {}
+        for c in controllers:
+            r = simulate(sc, c, cfg, plant_kind=args.plant, sensors=args.sensors, duration_s=args.duration)
+            results[c] = r
+            s = summarize(r)
+            if args.json:
+                print(json.dumps(s), flush=True)
+            else:
+                print(_table_row(s), flush=True)
+            if r.nan_steps:
+                sys.stderr.write(f"hydrarc-sim: {sc}/{c}: controller returned NaN at {r.nan_steps} steps "
+                                 "(0 A applied there)\n")
+        if args.plot:
+            from .plots import plot_scenario
+
+            try:
+                plot_scenario(results, args.plot)
+            except OSError as exc:
+                _fail(f"--plot {args.plot}: {exc.strerror or exc}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,244 @@
+"""The offline closed loop: one controller on the emulator's plant model, no bus (pure).
+
+Per control period ``T`` (1 ms): sample the plant (ideal outputs or the emulator's sensor models),
+compute the reference of the initialisation filter at ``t_k``, compute the current, hold it
+(zero-order hold) while the plant model integrates over ``T`` with its own RK4 sub-steps (at most
+0.25 ms, shorter when the local dynamics are stiff). Everything is a function of its arguments
+(the sensors' random generator is seeded): two runs give identical results.
+
+Plant: ``"paper"`` = :class:`hydrarc.emulator.plant.PaperReducedPlant` (the paper's eqs. 1-4),
+``"two-chamber"`` = :class:`hydrarc.emulator.plant.TwoChamberPlant` (the emulator's full model).
+Both start at rest, ``PL = 0``; the point-to-point move runs from -0.15 m to +0.15 m (centred on
+mid-stroke; the reduced model has no position dependence, so for it this is the paper's 0 -> 0.3 m).
+
+Sensors: ``"ideal"`` feeds the controller the plant's true ``x, v, PL, xv``; ``"realistic"``
+feeds it the emulator's sensor models (encoder quantisation, pressure noise and quantisation,
+spool feedback noise and quantisation) the way the daemon receives them: velocity from the
+:class:`~hydrarc.daemon.estimation.VelocityObserver` (the encoder sends no velocity), spool from
+the :class:`~hydrarc.daemon.estimation.SpoolEstimator` with a spool measurement every 5th cycle.
+Errors are always those of the *true* position against the controller's filtered reference,
+``e1 = x1 - x1d``, as the paper plots them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from hydrarc.config import spec
+from hydrarc.daemon.control import ControllerParams, make_controller
+from hydrarc.daemon.estimation import (
+    SpoolEstimator, SpoolEstimatorParams, VelocityObserver, VelocityObserverParams,
+)
+from hydrarc.daemon.trajectory import InitialisationFilter, TrajectoryParams, make_desired
+from hydrarc.emulator.plant import PlantParams, make_plant
+from hydrarc.emulator.sensors import SensorsConfig, SensorSuite
+
+__all__ = ["Scenario", "SCENARIOS", "DisturbanceParams", "SimConfig", "SimResult", "simulate", "summarize"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A scenario of the paper's section 4."""
+
+    name: str
+    trajectory: str             # hydrarc.daemon.trajectory name
+    disturbance: bool           # apply SimConfig.disturbance
+    duration_s: float           # default length
+    figures: str                # the paper's figures
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "sine": Scenario("sine", "sine", False, 4.5, "fig. 2"),
+    "sine-disturbance": Scenario("sine-disturbance", "sine", True, 4.5, "figs. 3-4"),
+    "fast-sine": Scenario("fast-sine", "fast-sine", False, 4.5, "fig. 5"),
+    "point-to-point": Scenario("point-to-point", "point-to-point", False, 2.0, "figs. 6-9"),
+}
+
+
+@dataclass(frozen=True)
+class DisturbanceParams:
+    """External force of the ``sine-disturbance`` scenario: ``force_n`` for ``start_s <= t < end_s``.
+
+    The paper prints 1960 N "(corresponds to d = 2)"; 196 N is what matches d = 2 with 100 kg and
+    what reproduces figs. 3-4 (spec §11: 1960 N diverges in every configuration).
+    """
+
+    force_n: float = 196.0
+    start_s: float = spec(0.0, ge=0.0)
+    end_s: float = spec(1.0, ge=0.0)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """``hydrarc-sim --config`` file: every section optional."""
+
+    period_s: float = spec(1e-3, gt=0.0, le=0.01, doc="control period (zero-order hold) [s]")
+    controller: ControllerParams = ControllerParams()
+    trajectory: TrajectoryParams = TrajectoryParams()
+    plant: PlantParams = PlantParams()
+    sensors: SensorsConfig = SensorsConfig()
+    velocity_source: Literal["observer", "encoder"] = "observer"  # realistic sensors only
+    velocity_observer: VelocityObserverParams = VelocityObserverParams()
+    spool_estimator: SpoolEstimatorParams = SpoolEstimatorParams()
+    disturbance: DisturbanceParams = DisturbanceParams()
+
+
+@dataclass
+class SimResult:
+    """Time series of one run (arrays of length N, sample ``k`` at ``t_s[k] = k T``)."""
+
+    scenario: str
+    controller: str
+    plant: str
+    sensors: str
+    period_s: float
+    t_s: np.ndarray
+    position_m: np.ndarray        # true
+    velocity_mps: np.ndarray      # true
+    x1d_m: np.ndarray             # filtered reference (controller's)
+    xld_m: np.ndarray             # planned motion
+    xld_dot_mps: np.ndarray
+    error_m: np.ndarray           # x1 - x1d (true position)
+    current_a: np.ndarray         # applied (saturated) current
+    load_pressure_pa: np.ndarray  # true
+    p1_pa: np.ndarray
+    p2_pa: np.ndarray
+    theta_hat: np.ndarray | None  # (N + 1) x 3: the estimate used at each sample, then the final one
+    theta_raw: np.ndarray | None  # ARC(s): unprojected estimate; else = theta_hat
+    gains_per_s: np.ndarray | None  # N x 3: K2, K3, K4
+    z: np.ndarray | None            # N x 3: z2, z3, z4 (scaled units) computed at each sample
+    phi4: np.ndarray | None         # N x 3: step-3 regressor (tau ~ w4 z4 phi4 dominates the adaptation)
+    theta_min: tuple[float, float, float]
+    theta_max: tuple[float, float, float]
+    nan_steps: int                # steps at which the controller returned NaN (0 A applied)
+
+
+def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
+             plant_kind: Literal["paper", "two-chamber"] = "paper",
+             sensors: Literal["ideal", "realistic"] = "ideal",
+             duration_s: float | None = None) -> SimResult:
+    """Run one scenario with one controller (see module docstring)."""
+    cfg = config if config is not None else SimConfig()
+    sc = SCENARIOS[scenario]
+    period = cfg.period_s
+    duration = sc.duration_s if duration_s is None else duration_s
+    n = int(round(duration / period))
+    plant = make_plant(plant_kind, cfg.plant)
+    ctrl = make_controller(controller, cfg.controller)
+    start_m = -0.5 * cfg.trajectory.point_to_point.distance_m if sc.trajectory == "point-to-point" else 0.0
+    state = plant.initial_state(start_m)
+    motion = make_desired(sc.trajectory, cfg.trajectory, start_m=start_m)
+    filt = InitialisationFilter(motion, cfg.trajectory.filter_poles)
+    dist = cfg.disturbance
+    force_on = sc.disturbance
+
+    realistic = sensors == "realistic"
+    if realistic:
+        suite = SensorSuite(cfg.sensors, np.random.default_rng(cfg.sensors.seed))
+        observer = VelocityObserver(dataclasses.replace(cfg.velocity_observer, period_s=period))
+        spool_est = SpoolEstimator(dataclasses.replace(cfg.spool_estimator, period_s=period))
+        every = cfg.spool_estimator.measurement_every
+        use_observer = cfg.velocity_source == "observer" or not cfg.sensors.encoder.velocity_output
+
+    t_list = np.arange(n) * period
+    rec_x = np.empty(n)
+    rec_v = np.empty(n)
+    rec_x1d = np.empty(n)
+    rec_xld = np.empty(n)
+    rec_xldd = np.empty(n)
+    rec_u = np.empty(n)
+    rec_pl = np.empty(n)
+    rec_p1 = np.empty(n)
+    rec_p2 = np.empty(n)
+    is_arc = ctrl.theta_hat is not None
+    rec_th = np.empty((n + 1, 3)) if is_arc else None
+    rec_raw = np.empty((n + 1, 3)) if is_arc else None
+    rec_k = np.empty((n, 3)) if is_arc else None
+    rec_z = np.empty((n, 3)) if is_arc else None
+    rec_phi = np.empty((n, 3)) if is_arc else None
+    nan_steps = 0
+    u_applied = 0.0
+    last_pressure = None
+    last_enc = None
+
+    for k in range(n):
+        t = k * period
+        o = plant.outputs(state)
+        if realistic:
+            enc = suite.sample_encoder(o, t)
+            prs = suite.sample_pressure(o, t)
+            last_enc = enc if enc is not None else last_enc
+            last_pressure = prs if prs is not None else last_pressure
+            x_m = last_enc.position_m if last_enc is not None else math.nan
+            pl_pa = (last_pressure.p1_pa - last_pressure.p2_pa) if last_pressure is not None else math.nan
+            meas = suite.sample_spool(o, t) if k % every == 0 else None
+            xv_m = spool_est.update(t, u_applied, meas)
+            if use_observer:
+                v_mps = observer.update(t, x_m if enc is not None else math.nan, pl_pa)
+            else:
+                v_mps = last_enc.velocity_mps if last_enc is not None else math.nan
+        else:
+            x_m, v_mps, pl_pa, xv_m = o.position_m, o.velocity_mps, o.load_pressure_pa, o.spool_m
+        if k == 0:
+            filt.start(0.0, ctrl.lemma1_initial_derivs(x_m, v_mps, pl_pa, xv_m))  # eq. (49)
+        ref = filt.ref(t)
+        if is_arc:
+            rec_th[k] = ctrl.theta_hat
+            rec_raw[k] = ctrl.theta_raw
+        u = ctrl.step(x_m, v_mps, pl_pa, xv_m, ref, period)
+        if u != u:  # NaN: what the supervisor would do -- fail-safe current
+            nan_steps += 1
+            u = 0.0
+        if is_arc:
+            tel = ctrl.telemetry
+            rec_k[k] = (tel.k2_per_s, tel.k3_per_s, tel.k4_per_s)
+            rec_z[k] = (tel.z2, tel.z3, tel.z4)
+            terms = ctrl.last_terms
+            rec_phi[k] = terms.phi4 if terms is not None else (math.nan, math.nan, math.nan)
+        u_applied = u
+        xl = motion.derivs(t)
+        rec_x[k], rec_v[k] = o.position_m, o.velocity_mps
+        rec_x1d[k], rec_xld[k], rec_xldd[k] = ref[0], xl[0], xl[1]
+        rec_u[k], rec_pl[k], rec_p1[k], rec_p2[k] = u, o.load_pressure_pa, o.p1_pa, o.p2_pa
+        force = dist.force_n if (force_on and dist.start_s <= t < dist.end_s) else 0.0
+        state = plant.step(state, u, force, period)
+    if is_arc:
+        rec_th[n] = ctrl.theta_hat
+        rec_raw[n] = ctrl.theta_raw
+    design = cfg.controller
+    return SimResult(
+        scenario=scenario, controller=controller, plant=plant_kind, sensors=sensors, period_s=period,
+        t_s=t_list, position_m=rec_x, velocity_mps=rec_v, x1d_m=rec_x1d, xld_m=rec_xld,
+        xld_dot_mps=rec_xldd, error_m=rec_x - rec_x1d, current_a=rec_u, load_pressure_pa=rec_pl,
+        p1_pa=rec_p1, p2_pa=rec_p2, theta_hat=rec_th, theta_raw=rec_raw, gains_per_s=rec_k, z=rec_z, phi4=rec_phi,
+        theta_min=design.theta_min, theta_max=design.theta_max, nan_steps=nan_steps,
+    )
+
+
+def summarize(r: SimResult) -> dict:
+    """The ``--json`` record of one run (keys fixed by issue 3 §3)."""
+    e = r.error_m
+    last = r.t_s >= r.t_s[-1] + r.period_s - 1.0 - 1e-9
+    out: dict = {
+        "scenario": r.scenario,
+        "controller": r.controller,
+        "max_abs_error_m": float(np.max(np.abs(e))),
+        "rms_error_m": float(np.sqrt(np.mean(e * e))),
+        "final_max_abs_error_m": float(np.max(np.abs(e[last]))),
+        "max_abs_current_a": float(np.max(np.abs(r.current_a))),
+        "max_abs_load_pressure_pa": float(np.max(np.abs(r.load_pressure_pa))),
+        "theta_hat_final": None, "theta_hat_min": None, "theta_hat_max": None, "theta_within_bounds": None,
+    }
+    if r.theta_hat is not None:
+        th = r.theta_hat
+        lo, hi = np.asarray(r.theta_min), np.asarray(r.theta_max)
+        out["theta_hat_final"] = [float(v) for v in th[-1]]
+        out["theta_hat_min"] = [float(v) for v in th.min(axis=0)]
+        out["theta_hat_max"] = [float(v) for v in th.max(axis=0)]
+        out["theta_within_bounds"] = bool(np.all((th >= lo) & (th <= hi)))
+    return out
