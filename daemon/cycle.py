@@ -28,7 +28,9 @@ Per cycle (docs/daemon.md, "The loop"):
    scales them itself (``Controller.step``).
 3. Control: while the supervisor is in TRACKING and the valve drives the current (Enable 1), the
    initialisation filter (eq. 48) gives ``ref`` and the controller the current; on the first such
-   cycle the filter starts with the Lemma-1 conditions (eq. 49) from the measured state.
+   cycle the filter starts with the Lemma-1 conditions (eq. 49) from the measured state. A cycle
+   whose ENCODER or PRESSURE sample is missing holds the previous current (the law does not run,
+   nor adapt, on stale data); the supervisor bounds such gaps (``sensor_timeout_cycles``).
 4. Supervisor (:class:`~hydrarc.daemon.supervisor.Supervisor`, pure state machine): sample ages,
    E2E errors, faults, limits, the controller output, the loop watchdog and operator commands ->
    state and the VALVE_CMD Enable/FailSafe bits. The current sent is the controller's only while
@@ -210,6 +212,8 @@ class ControlCycle:
         self._pending_target = 0.0
         self._watchdog_missed = False
         self._applied_current_a = 0.0
+        self._last_law_a = 0.0
+        self.held_cycles = 0
         self._engaged = False
         self._filter: InitialisationFilter | None = None
         self._motion = None
@@ -387,7 +391,13 @@ class ControlCycle:
         except Exception as exc:  # noqa: BLE001 -- a bug must end in fail-safe, not a dead loop
             if not self.internal_error:
                 self.internal_error = f"{type(exc).__name__}: {exc}"
-            self.supervisor.trip(FaultCode.INTERNAL_ERROR)
+            sup = self.supervisor
+            sup.trip(FaultCode.INTERNAL_ERROR)
+            try:  # take the trip now, so that the next cycle does not run the failing code again
+                self.inputs.output_current_a = math.nan
+                sup.update(now_ns, self.inputs)
+            except Exception:  # noqa: BLE001 -- the supervisor itself failed: fail-safe regardless
+                pass
             self._engaged = False
             self._applied_current_a = 0.0
             self.current_a = 0.0
@@ -453,9 +463,17 @@ class ControlCycle:
             elif self._switch_pending:
                 self._switch_motion(t_s)
             ref = self._filter.ref(t_s)  # type: ignore[union-attr]
-            u_a = self.controller.step(position_m, velocity_mps, load_pressure_pa, spool_m, ref, self.period_s)
             self.desired_m = ref[0]
-            self.error_m = e = position_m - ref[0]
+            if enc_fresh and pres_fresh:
+                u_a = self.controller.step(position_m, velocity_mps, load_pressure_pa, spool_m, ref, self.period_s)
+                self._last_law_a = u_a
+                self.error_m = e = position_m - ref[0]
+            else:
+                # a lost sample: hold the last command (zero-order hold over the gap) rather than
+                # run the law, and adapt, on stale data; the supervisor bounds the gap
+                u_a = self._last_law_a
+                self.held_cycles += 1
+                e = math.nan
             self.tracking_cycles += 1
             ae = e if e >= 0.0 else -e
             if ae == ae:
@@ -524,6 +542,7 @@ class ControlCycle:
         self._filter = InitialisationFilter(self._motion, self._poles)
         self._filter.start(t_s, ctrl.lemma1_initial_derivs(position_m, velocity_mps, load_pressure_pa, spool_m))
         self._switch_pending = False
+        self._last_law_a = 0.0
         self._engaged = True
 
     def _note_selection(self) -> None:
@@ -650,6 +669,7 @@ class ControlCycle:
             "period_s": self.period_s,
             "final_window_s": min(FINAL_WINDOW_S, filled * self.period_s),
             "lost_frames": {ck.codec.name: ck.lost for ck in self.checkers.values() if ck.lost},
+            "held_cycles": self.held_cycles,
             "late_frames": self.late_frames,
             "surplus_frames": self.surplus_frames,
             "ignored_frames": self.ignored_frames,

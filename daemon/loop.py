@@ -321,14 +321,16 @@ class DaemonLoop:
 
 def run_with_emulator(daemon_cfg, emulator_cfg, *, channel: str | None = None, contract=None,
                       log_path: str | None = None, notifier: Notifier | None = None,
-                      max_cycles: int | None = None, record_timing: bool = False):
+                      max_cycles: int | None = None, record_timing: bool = False,
+                      core: ControlCycle | None = None):
     """Daemon and emulator in one process on python-can's ``virtual`` bus (tests, ``make demo``
     on a host without vcan0).
 
     The emulator node runs in a thread, the daemon loop in the calling thread; both should be in
     ``lockstep`` timing (one interpreter: realtime figures would be meaningless). ``log_path``
     records every frame in ``candump -L`` format (python-can's ``CanutilsLogWriter``, in its
-    own listener thread). ``max_cycles`` defaults to ``daemon_cfg.loop.max_cycles``.
+    own listener thread). ``max_cycles`` defaults to ``daemon_cfg.loop.max_cycles``. ``core``: a
+    :class:`ControlCycle` built by the caller from ``daemon_cfg`` (tests instrument it).
 
     Returns ``(core, loop, node, result)``: the :class:`ControlCycle` (``core.summary()``), the
     :class:`DaemonLoop`, the ``EmulatorNode`` and the :class:`RunResult`.
@@ -344,7 +346,7 @@ def run_with_emulator(daemon_cfg, emulator_cfg, *, channel: str | None = None, c
     chan = channel or f"hydrarc-inprocess-{next(_channel_ids)}"
     dcfg = dataclasses.replace(daemon_cfg, bus=dataclasses.replace(daemon_cfg.bus, interface="virtual", channel=chan))
     ecfg = dataclasses.replace(emulator_cfg, bus=dataclasses.replace(emulator_cfg.bus, interface="virtual", channel=chan))
-    core = ControlCycle(dcfg, contract)
+    core = core if core is not None else ControlCycle(dcfg, contract)
     daemon_bus = open_bus(dcfg.bus, can_filters=[{"can_id": fid, "can_mask": 0x7FF, "extended": False}
                                                  for fid in sorted(core.checkers)])
     emulator_bus = open_bus(ecfg.bus, can_filters=receive_filters(contract))
@@ -368,8 +370,12 @@ def run_with_emulator(daemon_cfg, emulator_cfg, *, channel: str | None = None, c
         stop_emulator.set()
         thread.join(timeout=5.0)
         if recorder is not None:
-            time.sleep(0.05)  # let the listener take the last frames
-            listener_notifier.stop()
+            listener_notifier.stop()  # joins the listener thread; then the frames it had not read
+            while True:
+                msg = recorder.recv(0.0)
+                if msg is None:
+                    break
+                writer.on_message_received(msg)
             writer.stop()
             recorder.shutdown()
         daemon_bus.shutdown()

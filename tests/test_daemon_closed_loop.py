@@ -1,0 +1,229 @@
+"""hydrarcd against the emulator over python-can's virtual bus, both in lockstep in one process.
+
+The emulator node runs in a thread (``hydrarc.daemon.loop.run_with_emulator``); every frame goes
+through the DBC codecs, the E2E checks and the bus. No timing assertions: lockstep makes the
+runs deterministic in control time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import can
+import pytest
+
+from hydrarc.daemon.config import Overrides, load_daemon_config
+from hydrarc.daemon.cycle import ControlCycle
+from hydrarc.daemon.loop import run_with_emulator
+from hydrarc.daemon.service.sdnotify import Notifier
+from hydrarc.dbc.contract import load_contract
+from hydrarc.emulator.config import load_emulator_config
+from hydrarc.emulator.scenario import ScenarioConfig
+from hydrarc.emulator.sensors import SensorFault
+from hydrarc.sim.runner import SimConfig, simulate, summarize
+
+CONTRACT = load_contract()
+
+
+def daemon_config(law: str = "arcd", trajectory: str = "sine", duration_s: float = 2.0,
+                  velocity_source: str = "encoder", **supervisor):
+    cfg = load_daemon_config("config/daemon.yaml", Overrides(
+        timing="lockstep", controller=law, trajectory=trajectory, duration_s=duration_s))
+    return dataclasses.replace(
+        cfg, supervisor=dataclasses.replace(cfg.supervisor, **{"auto_enable": True, **supervisor}),
+        sensors=dataclasses.replace(cfg.sensors, velocity_source=velocity_source))
+
+
+def emulator_config(ideal: bool = False, encoder_velocity: bool = True, scenario: ScenarioConfig | None = None):
+    cfg = load_emulator_config("config/emulator.yaml", timing="lockstep")
+    s = cfg.sensors
+    sensors = dataclasses.replace(s, encoder=dataclasses.replace(s.encoder, velocity_output=encoder_velocity))
+    if ideal:  # no noise: what is left is the quantisation of the sensors and of the bus signals
+        sensors = dataclasses.replace(sensors, pressure=dataclasses.replace(s.pressure, noise_pa=0.0),
+                                      spool=dataclasses.replace(s.spool, noise_m=0.0))
+    cfg = dataclasses.replace(cfg, sensors=sensors)
+    if scenario is not None:
+        cfg = dataclasses.replace(cfg, scenario=scenario)
+    return cfg
+
+
+def bus_run(dcfg, ecfg, **kw):
+    core, loop, node, result = run_with_emulator(dcfg, ecfg, contract=CONTRACT, **kw)
+    return core.summary(), core, loop, node, result
+
+
+@pytest.mark.parametrize("sensors", ["ideal", "realistic"])
+def test_arcd_over_the_bus_tracks_like_the_offline_simulation(sensors):
+    """Same plant (two-chamber), same sensor models, same law: the bus adds only its quantisation.
+
+    ideal: noiseless sensors, velocity measured (ENCODER_Velocity); realistic: the emulator's
+    noisy sensors, no encoder velocity -- the daemon estimates it from the position.
+    """
+    duration = 3.0
+    if sensors == "ideal":
+        dcfg, ecfg = daemon_config(duration_s=duration), emulator_config(ideal=True)
+    else:
+        dcfg = daemon_config(duration_s=duration, velocity_source="estimator")
+        ecfg = emulator_config(encoder_velocity=False)
+    bus, core, _, node, result = bus_run(dcfg, ecfg)
+    offline = summarize(simulate("sine", "arcd", SimConfig(), plant_kind="two-chamber", sensors=sensors,
+                                 duration_s=duration))
+    print(f"\n{sensors}: bus max {bus['max_abs_error_m']:.3e} rms {bus['rms_error_m']:.3e} "
+          f"final {bus['final_max_abs_error_m']:.3e} | offline max {offline['max_abs_error_m']:.3e} "
+          f"rms {offline['rms_error_m']:.3e} final {offline['final_max_abs_error_m']:.3e}")
+    assert result.reason == "duration" and bus["cycles"] == 3000 and node.cycles == 3000
+    assert bus["state"] == "TRACKING" and bus["fault"] == "NONE" and bus["rejected"] == {}
+    assert bus["tracking_cycles"] > 2990
+    assert bus["max_abs_error_m"] <= 2.0 * offline["max_abs_error_m"]
+    assert bus["rms_error_m"] <= 2.0 * offline["rms_error_m"]
+    # the estimate adapts like offline (towards theta1 ~ 2 from 1.5)
+    assert bus["theta_hat_final"][0] == pytest.approx(offline["theta_hat_final"][0], abs=0.02)
+    assert core.late_frames == 0 and core.surplus_frames == 0
+
+
+def test_arcd_over_the_bus_beats_the_baseline_by_a_wide_factor():
+    ecfg = emulator_config(encoder_velocity=False)
+    arcd, *_ = bus_run(daemon_config("arcd", "fast-sine", 2.0, "estimator"), ecfg)
+    base, *_ = bus_run(daemon_config("baseline", "fast-sine", 2.0, "estimator"), ecfg)
+    print(f"\nfast sine over the bus: ARC(d) max {arcd['max_abs_error_m']:.3e} rms {arcd['rms_error_m']:.3e}; "
+          f"baseline max {base['max_abs_error_m']:.3e} rms {base['rms_error_m']:.3e}")
+    assert arcd["state"] == base["state"] == "TRACKING"
+    assert base["max_abs_error_m"] > 10.0 * arcd["max_abs_error_m"]
+    assert base["rms_error_m"] > 10.0 * arcd["rms_error_m"]
+    assert base["theta_hat_final"] is None
+
+
+@pytest.fixture(scope="module")
+def dropout_run(tmp_path_factory):
+    """0.6 s of the sine, encoder dropout from 0.5 s, every frame recorded in candump -L format."""
+    log = tmp_path_factory.mktemp("bus") / "run.log"
+    scenario = ScenarioConfig(sensor_faults=(SensorFault(sensor="encoder", kind="dropout", start_s=0.5),))
+    dcfg = daemon_config(duration_s=0.6, sensor_timeout_cycles=5)
+    dcfg = dataclasses.replace(dcfg, loop=dataclasses.replace(dcfg.loop, sensor_timeout_s=0.01))
+    summary, core, loop, node, result = bus_run(dcfg, emulator_config(scenario=scenario), log_path=str(log))
+    return summary, log
+
+
+def _frames(log):
+    with can.CanutilsLogReader(str(log)) as reader:
+        return [m for m in reader if not m.is_error_frame]
+
+
+def test_sensor_dropout_over_the_bus_goes_safe_with_the_failsafe_command(dropout_run):
+    summary, log = dropout_run
+    assert summary["state"] == "SAFE" and summary["fault"] == "ENCODER_TIMEOUT"
+    enc, cmd, sync = (CONTRACT.message(n) for n in ("ENCODER", "VALVE_CMD", "SYNC"))
+    i_fs, i_en, i_i = (cmd.index(f"VALVE_CMD_{s}") for s in ("FailSafe", "Enable", "Current"))
+    frames = _frames(log)
+    last_encoder = max(i for i, m in enumerate(frames) if m.arbitration_id == enc.frame_id)
+    after = frames[last_encoder + 1:]
+    syncs = 0
+    first_failsafe_sync = None
+    for m in after:
+        if m.arbitration_id == sync.frame_id:
+            syncs += 1
+        elif m.arbitration_id == cmd.frame_id and cmd.decode(m.data)[i_fs] == 1:
+            first_failsafe_sync = syncs
+            break
+    # 5 missing cycles are tolerated, the 6th command is the fail-safe one
+    assert first_failsafe_sync == 6
+    # commands after the last ENCODER frame: the one of its own cycle, 5 held ones, then fail-safe only
+    cmds = [cmd.decode(m.data) for m in after if m.arbitration_id == cmd.frame_id]
+    assert all(c[i_en] == 1 and c[i_fs] == 0 for c in cmds[:first_failsafe_sync])
+    held = [c[i_i] for c in cmds[:first_failsafe_sync]]
+    assert len(set(held)) == 1                         # the last current, held over the gap
+    assert len(cmds) > 50 and all(c[i_fs] == 1 and c[i_en] == 0 and c[i_i] == 0.0 for c in cmds[first_failsafe_sync:])
+
+
+def test_the_recorded_log_decodes_with_cantools(dropout_run):
+    _, log = dropout_run
+    with open(log, "rb") as f:
+        out = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", "dbc/hydrarc.dbc"],
+                             stdin=f, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert len(lines) == len(_frames(log)) > 2500
+    assert not [ln for ln in lines if " :: " not in ln or "Unknown frame" in ln or "Wrong data size" in ln]
+    text = out.stdout
+    for expected in ("TELEM_TRACKING(TELEM_TRACKING_CRC", "TELEM_THETA_Theta1", "TELEM_STATUS_State: TRACKING",
+                     "TELEM_STATUS_FaultCode: ENCODER_TIMEOUT", "HB_HYDRARCD_NodeState: STOPPING",
+                     "VALVE_CMD_FailSafe: FAILSAFE"):
+        assert expected in text
+    from hydrarc.tools.candump_log import read_candump_log
+
+    parsed = read_candump_log(str(log), CONTRACT)
+    assert parsed.rejected.get("TELEM_TRACKING", {}) == {} and parsed.accepted["TELEM_TRACKING"] == 60
+    assert parsed.sequence["VALVE_CMD"].repeats == 0 and parsed.sequence["VALVE_CMD"].gaps == 0
+
+
+def test_sd_notify_ready_watchdog_stopping_and_no_watchdog_from_a_stalled_loop(tmp_path):
+    path = tmp_path / "notify"
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(str(path))
+    sock.settimeout(0.05)
+    received: list[bytes] = []
+    done = threading.Event()
+
+    def reader() -> None:  # systemd's side: takes every datagram as it comes
+        while not done.is_set():
+            try:
+                received.append(sock.recv(4096))
+            except socket.timeout:
+                pass
+
+    thread = threading.Thread(target=reader, daemon=True)
+    thread.start()
+    dcfg = daemon_config(duration_s=0.6)
+    core = ControlCycle(dataclasses.replace(dcfg, bus=dataclasses.replace(dcfg.bus, interface="virtual")), CONTRACT)
+    compute = core.compute
+    marks: dict[str, int] = {}
+
+    def compute_with_a_stall(t_s, now_ns):
+        if core.cycle_index == 300:  # the loop hangs here for 0.2 s of wall time
+            time.sleep(0.05)   # the reader takes what was sent before the stall
+            marks["start"] = len(received)
+            time.sleep(0.15)
+            marks["end"] = len(received)
+        return compute(t_s, now_ns)
+
+    core.compute = compute_with_a_stall  # type: ignore[method-assign]
+    notifier = Notifier(str(path), watchdog_timeout_s=0.01)  # ping every 5 ms of wall time
+    try:
+        summary, *_ = bus_run(dcfg, emulator_config(), notifier=notifier, core=core)
+        time.sleep(0.1)
+    finally:
+        done.set()
+        thread.join()
+        sock.close()
+
+    def fields(msgs: list[bytes]) -> list[bytes]:
+        return b"\n".join(msgs).split(b"\n")
+
+    before, during, after = (fields(received[: marks["start"]]), fields(received[marks["start"]: marks["end"]]),
+                             fields(received[marks["end"]:]))
+    assert b"READY=1" in before and before.count(b"WATCHDOG=1") > 5
+    assert any(f.startswith(b"STATUS=") and b"TRACKING" in f for f in before)
+    assert b"WATCHDOG=1" not in during                              # a stalled loop does not ping
+    assert after.count(b"WATCHDOG=1") > 5                           # pinging resumed with the loop
+    assert after.index(b"STOPPING=1") > len(after) - 3 and b"READY=1" not in after
+    assert notifier.send_errors == 0
+    assert summary["state"] == "TRACKING"
+
+
+def test_realtime_mode_runs_against_the_realtime_emulator():
+    """Smoke test of the realtime shell (absolute deadlines, sample window, idle recv, spin):
+    both in realtime in one interpreter, so no figures are judged, only that it runs and stops
+    in fail-safe."""
+    dcfg = daemon_config(duration_s=0.3)
+    dcfg = dataclasses.replace(dcfg, loop=dataclasses.replace(dcfg.loop, timing="realtime"))
+    ecfg = dataclasses.replace(emulator_config(), timing=dataclasses.replace(emulator_config().timing, mode="realtime"))
+    summary, core, loop, node, result = bus_run(dcfg, ecfg)
+    assert result.reason == "duration"
+    assert summary["cycles"] + result.timing.skipped_cycles == 300
+    assert node.cycles >= 250 and core.sensors_seen
+    assert summary["state"] in ("TRACKING", "SAFE")

@@ -1,0 +1,304 @@
+"""hydrarc.daemon.cycle: the pure per-cycle core, driven by exact frame streams (no bus, no sleep)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from hydrarc.daemon.config import DaemonConfig, load_daemon_config
+from hydrarc.daemon.cycle import ControlCycle
+from hydrarc.dbc.contract import DaemonState, FaultCode, NodeState, OperatorCommand, TrajectoryId, ValveState, load_contract
+
+CONTRACT = load_contract()
+PERIOD_NS = 1_000_000
+
+
+def make_core(**supervisor) -> ControlCycle:
+    cfg = load_daemon_config("config/daemon.yaml")
+    sup = dataclasses.replace(cfg.supervisor, **{"auto_enable": True, **supervisor})
+    return ControlCycle(dataclasses.replace(cfg, supervisor=sup), CONTRACT)
+
+
+class Rig:
+    """Encodes the sensor nodes' answers exactly as the emulator would (own alive counters)."""
+
+    def __init__(self) -> None:
+        self.codecs = {n: CONTRACT.message(n) for n in ("ENCODER", "PRESSURE", "VALVE_STATUS", "OPERATOR_CMD")}
+        self.counters = dict.fromkeys(self.codecs, 0)
+        self.position_m = 0.0
+        self.valve_state = ValveState.DISABLED
+
+    def frame(self, name: str, counter: int | None = None, **values) -> tuple[int, bytes]:
+        codec = self.codecs[name]
+        c = self.counters[name] if counter is None else counter
+        self.counters[name] = (c + 1) % 15
+        return codec.frame_id, codec.encode_mapping({f"{name}_{k}": v for k, v in values.items()}, c)
+
+    def encoder(self, **kw):
+        v = {"Position": self.position_m, "Velocity": 0.0, "VelocityValid": 1, "Fault": 0}
+        v.update(kw)
+        return self.frame("ENCODER", **v)
+
+    def pressure(self, **kw):
+        v = {"P1": 5.17e6, "P2": 5.17e6, "PS": 10.34e6, "Fault": 0}
+        v.update(kw)
+        return self.frame("PRESSURE", **v)
+
+    def status(self, **kw):
+        v = {"State": int(self.valve_state), "Spool": 0.0, "Current": 0.0, "FaultBits": 0}
+        v.update(kw)
+        return self.frame("VALVE_STATUS", **v)
+
+    def operator(self, command: OperatorCommand, trajectory: int = 0, target_m: float = 0.0):
+        return self.frame("OPERATOR_CMD", Command=int(command), Trajectory=trajectory, Target=target_m)
+
+
+def decode_cmd(payload: bytes) -> tuple[int, int, float]:
+    codec = CONTRACT.message("VALVE_CMD")
+    v = codec.decode(payload)
+    return (v[codec.index("VALVE_CMD_Enable")], v[codec.index("VALVE_CMD_FailSafe")],
+            v[codec.index("VALVE_CMD_Current")])
+
+
+def run_cycle(core: ControlCycle, rig: Rig, k: int, frames=None, *, encoder=True, pressure=True):
+    """One cycle: SYNC, the rig's answers (or ``frames``), compute; returns the decoded command."""
+    now = k * PERIOD_NS
+    sync = core.begin_cycle(k, now)
+    sync_counter = CONTRACT.message("SYNC").decode(sync)[1]
+    if frames is None:
+        frames = []
+        if encoder:
+            frames.append(rig.encoder())
+        if pressure:
+            frames.append(rig.pressure())
+        if sync_counter % 5 == 0:
+            frames.append(rig.status())
+    for fid, data in frames:
+        core.on_frame(fid, data, len(data), now + 1000)
+    payload = core.compute(k * 1e-3, now + 2000)
+    enable, failsafe, current = decode_cmd(payload)
+    # the emulated driver: ENABLED on a rising edge of Enable, FAILSAFE on FailSafe
+    if failsafe:
+        rig.valve_state = ValveState.FAILSAFE
+    elif enable:
+        rig.valve_state = ValveState.ENABLED
+    elif rig.valve_state != ValveState.FAILSAFE:
+        rig.valve_state = ValveState.DISABLED
+    if rig.valve_state == ValveState.FAILSAFE and not failsafe and not enable:
+        rig.valve_state = ValveState.DISABLED  # valid commands resumed: next rising edge enables
+    return enable, failsafe, current
+
+
+def test_start_up_sequence_reaches_tracking_with_a_rising_edge():
+    core, rig = make_core(), Rig()
+    bits = [run_cycle(core, rig, k)[:2] for k in range(12)]
+    states = core.supervisor.state
+    assert bits[0] == (0, 0)                      # WAIT_SENSORS: Enable 0, FailSafe 0
+    assert (0, 0) in bits[:5] and bits[-1] == (1, 0)
+    first_enable = bits.index((1, 0))
+    assert all(b == (0, 0) for b in bits[:first_enable])  # the low commands before the edge
+    assert states == DaemonState.TRACKING
+    assert core.sensors_seen
+
+
+def test_bad_crc_repeated_counter_and_wrong_dlc_are_rejected_counted_never_used():
+    core, rig = make_core(), Rig()
+    for k in range(20):
+        run_cycle(core, rig, k)
+    assert core.supervisor.state == DaemonState.TRACKING
+    good_position = core.inputs.position_m
+
+    k = 20
+    fid, good = rig.encoder(Position=0.1)
+    bad_crc = bytes([good[0] ^ 0x01]) + good[1:]
+    run_cycle(core, rig, k, [(fid, bad_crc), rig.pressure()])
+    assert core.checkers[fid].rejected_by_reason() == {"CRC": 1}
+    assert core.inputs.position_m == good_position      # never used
+    assert core.inputs.encoder_age_cycles == 1          # and not counted as a sample
+
+    k += 1
+    fid, first = rig.encoder(Position=0.0)
+    _, repeat = rig.encoder(Position=0.1, counter=rig.counters["ENCODER"] - 1)  # same counter again
+    run_cycle(core, rig, k, [(fid, first), (fid, repeat), rig.pressure()])
+    assert core.checkers[fid].rejected_by_reason() == {"CRC": 1, "COUNTER_REPEAT": 1}
+    assert core.inputs.position_m == 0.0                # the repeat (0.1 m) was not used
+
+    k += 1
+    fid, frame = rig.encoder(Position=0.1)
+    run_cycle(core, rig, k, [(fid, frame[:7]), rig.pressure()])  # DLC 7 instead of 8
+    assert core.checkers[fid].rejected_by_reason() == {"CRC": 1, "COUNTER_REPEAT": 1, "DLC": 1}
+    assert core.inputs.position_m == 0.0
+    assert core.summary()["rejected"] == {"ENCODER": {"CRC": 1, "COUNTER_REPEAT": 1, "DLC": 1}}
+    assert core.supervisor.state == DaemonState.TRACKING  # 3 errors: within the E2E budget
+
+
+def test_e2e_errors_beyond_budget_go_safe():
+    core, rig = make_core(e2e_budget=3), Rig()
+    for k in range(15):
+        run_cycle(core, rig, k)
+    assert core.supervisor.state == DaemonState.TRACKING
+    fid, good = rig.pressure()
+    bad = bytes([good[0] ^ 0xFF]) + good[1:]
+    for k in range(15, 20):
+        run_cycle(core, rig, k, [rig.encoder(), (fid, bad), rig.pressure()])
+    assert core.supervisor.state == DaemonState.SAFE
+    assert core.supervisor.fault == FaultCode.E2E_BUDGET
+
+
+@pytest.mark.parametrize("missing", ["encoder", "pressure"])
+def test_sensor_dropout_goes_safe_within_the_configured_cycles_with_the_failsafe_command(missing):
+    core, rig = make_core(sensor_timeout_cycles=4), Rig()
+    for k in range(20):
+        run_cycle(core, rig, k)
+    assert core.supervisor.state == DaemonState.TRACKING
+    cmds = []
+    for k in range(20, 30):
+        cmds.append(run_cycle(core, rig, k, encoder=missing != "encoder", pressure=missing != "pressure"))
+        if core.supervisor.state == DaemonState.SAFE:
+            break
+    # age 1..4 are tolerated, age 5 (> 4 cycles missing) trips
+    assert len(cmds) == 5
+    assert core.supervisor.fault == (FaultCode.ENCODER_TIMEOUT if missing == "encoder" else FaultCode.PRESSURE_TIMEOUT)
+    assert cmds[-1] == (0, 1, 0.0)                       # Enable 0, FailSafe 1, current 0
+    for k in range(30, 40):                              # latched, even when the sensor is back
+        assert run_cycle(core, rig, k) == (0, 1, 0.0)
+    assert core.supervisor.state == DaemonState.SAFE
+
+
+def test_reset_after_safe_needs_an_operator_and_re_engages():
+    core, rig = make_core(), Rig()
+    for k in range(15):
+        run_cycle(core, rig, k)
+    for k in range(15, 22):
+        run_cycle(core, rig, k, encoder=False)
+    assert core.supervisor.state == DaemonState.SAFE
+    k = 22
+    run_cycle(core, rig, k, [rig.encoder(), rig.pressure(), rig.status(), rig.operator(OperatorCommand.RESET)])
+    assert core.supervisor.state == DaemonState.READY
+    for k in range(23, 35):
+        run_cycle(core, rig, k)
+    assert core.supervisor.state == DaemonState.TRACKING and core.supervisor.drive
+
+
+def test_operator_disable_and_trajectory_selection():
+    core, rig = make_core(auto_enable=False), Rig()
+    for k in range(5):
+        run_cycle(core, rig, k)
+    assert core.supervisor.state == DaemonState.READY
+    run_cycle(core, rig, 5, [rig.encoder(), rig.pressure(), rig.status(),
+                             rig.operator(OperatorCommand.TRAJECTORY, trajectory=int(TrajectoryId.HOLD))])
+    run_cycle(core, rig, 6, [rig.encoder(), rig.pressure(), rig.operator(OperatorCommand.ENABLE)])
+    for k in range(7, 30):
+        run_cycle(core, rig, k)
+    assert core.supervisor.state == DaemonState.TRACKING
+    assert core.supervisor.trajectory == TrajectoryId.HOLD
+    assert abs(core.desired_m) < 1e-4                    # holds where it engaged (x = 0; eq. 49 transient)
+    run_cycle(core, rig, 30, [rig.encoder(), rig.pressure(), rig.status(), rig.operator(OperatorCommand.TARGET, target_m=0.01)])
+    for k in range(31, 400):
+        run_cycle(core, rig, k)
+    assert core.desired_m > 0.005                        # moving to the target (the rig does not follow)
+    assert run_cycle(core, rig, 400, [rig.encoder(), rig.pressure(), rig.operator(OperatorCommand.DISABLE)]) == (0, 1, 0.0)
+    assert core.supervisor.fault == FaultCode.OPERATOR_DISABLE
+
+
+def test_frames_outside_the_cycle_window_are_late_and_not_used():
+    core, rig = make_core(), Rig()
+    for k in range(10):
+        run_cycle(core, rig, k)
+    fid, data = rig.encoder(Position=0.05)
+    core.on_frame(fid, data, 8, 0)   # between compute and the next SYNC
+    assert core.late_frames == 1
+    run_cycle(core, rig, 10, [rig.pressure()])
+    assert core.inputs.position_m == 0.0 and core.inputs.encoder_age_cycles == 1
+
+
+def test_nonfinite_controller_output_goes_safe_and_sends_zero():
+    core, rig = make_core(), Rig()
+    for k in range(15):
+        run_cycle(core, rig, k)
+    assert core.supervisor.drive
+    core.controller.step = lambda *a, **kw: math.nan
+    assert run_cycle(core, rig, 15) == (0, 1, 0.0)
+    assert core.supervisor.fault == FaultCode.NONFINITE_OUTPUT
+
+
+def test_current_is_always_clamped_to_the_configured_limit():
+    core, rig = make_core(), Rig()
+    for k in range(15):
+        run_cycle(core, rig, k)
+    core.controller.step = lambda *a, **kw: 5.0          # a law that ignored its own limit
+    enable, failsafe, current = run_cycle(core, rig, 15)
+    assert (enable, failsafe) == (1, 0) and current == pytest.approx(0.1, abs=1e-5)
+    core.controller.step = lambda *a, **kw: -5.0
+    assert run_cycle(core, rig, 16)[2] == pytest.approx(-0.1, abs=1e-5)
+    assert core.summary()["max_abs_current_a"] == pytest.approx(0.1)
+
+
+def test_an_exception_in_the_core_ends_in_failsafe_and_internal_error():
+    core, rig = make_core(), Rig()
+    for k in range(15):
+        run_cycle(core, rig, k)
+
+    def broken(*a, **kw):
+        raise ZeroDivisionError("boom")
+
+    core.controller.step = broken
+    assert run_cycle(core, rig, 15) == (0, 1, 0.0)
+    run_cycle(core, rig, 16)
+    assert core.supervisor.state == DaemonState.SAFE and core.supervisor.fault == FaultCode.INTERNAL_ERROR
+    assert "ZeroDivisionError" in core.status_text()
+
+
+def test_telemetry_rates_are_the_dbcs_and_frames_decode():
+    core, rig = make_core(), Rig()
+    counts: dict[int, int] = {}
+    for k in range(200):
+        run_cycle(core, rig, k)
+        for fid, data in core.outbox:
+            counts[fid] = counts.get(fid, 0) + 1
+            codec = CONTRACT.by_frame_id[fid]
+            assert len(data) == codec.dlc and codec.crc(data) == data[0]
+    ids = {n: CONTRACT.message(n).frame_id for n in ("TELEM_TRACKING", "TELEM_THETA", "TELEM_STATUS", "HB_HYDRARCD")}
+    assert counts == {ids["TELEM_TRACKING"]: 20, ids["TELEM_THETA"]: 4, ids["TELEM_STATUS"]: 4, ids["HB_HYDRARCD"]: 2}
+    st = CONTRACT.message("TELEM_STATUS")
+    last = [d for fid, d in [(f, p) for f, p in core.outbox] if fid == st.frame_id]
+    th = CONTRACT.message("TELEM_THETA").decode(core.telemetry.theta.codec.encode(core.telemetry.theta.row, 0))
+    assert th[2] == pytest.approx(core.controller.theta_hat[0], abs=1e-4)
+    assert last == [] or st.decode(last[0])[st.index("TELEM_STATUS_State")] == DaemonState.TRACKING
+
+
+def test_shutdown_sends_failsafe_status_and_stopping_heartbeat():
+    core, rig = make_core(), Rig()
+    for k in range(20):
+        run_cycle(core, rig, k)
+    core.begin_shutdown()
+    ids = [fid for fid, _ in core.outbox]
+    cmd = dict(core.outbox)[CONTRACT.message("VALVE_CMD").frame_id]
+    assert decode_cmd(cmd) == (0, 1, 0.0)
+    hb = CONTRACT.message("HB_HYDRARCD")
+    assert hb.decode(dict(core.outbox)[hb.frame_id])[hb.index("HB_HYDRARCD_NodeState")] == NodeState.STOPPING
+    assert ids[0] == CONTRACT.message("VALVE_CMD").frame_id
+    s = core.summary()
+    assert s["state"] == "TRACKING" and s["fault"] == "NONE" and s["cycles"] == 20
+    assert set(s) >= {"max_abs_error_m", "rms_error_m", "final_max_abs_error_m", "theta_hat_final",
+                      "deadline_misses", "cycles", "state", "fault", "rejected", "max_abs_current_a"}
+
+
+def test_velocity_source_estimator_ignores_the_encoder_velocity():
+    cfg = load_daemon_config("config/daemon.yaml")
+    cfg = dataclasses.replace(cfg, sensors=dataclasses.replace(cfg.sensors, velocity_source="estimator"),
+                              supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True))
+    core, rig = ControlCycle(cfg, CONTRACT), Rig()
+    for k in range(10):
+        run_cycle(core, rig, k, [rig.encoder(Velocity=0.3), rig.pressure()] + ([rig.status()] if k % 5 == 0 else []))
+    assert abs(core.velocity_mps) < 1e-3                 # the position does not move: the observer says ~0
+    enc_core, rig2 = make_core(), Rig()
+    for k in range(10):
+        run_cycle(enc_core, rig2, k, [rig2.encoder(Velocity=0.3), rig2.pressure()] + ([rig2.status()] if k % 5 == 0 else []))
+    assert enc_core.velocity_mps == pytest.approx(0.3, abs=2e-5)
+
+
+def test_config_defaults_equal_the_shipped_file():
+    assert load_daemon_config("config/daemon.yaml") == DaemonConfig()
