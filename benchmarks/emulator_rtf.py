@@ -17,7 +17,7 @@ RTF >= 10 is the target (issue 2 §3).
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import gc
 import math
 import os
 import sys
@@ -87,8 +87,8 @@ def node_rtf_single_thread(seconds: float, contract) -> tuple[Timer, float]:
     node = EmulatorNode(cfg, node_bus, contract)
     d = MiniDaemon(daemon_bus, contract)
     n = round(seconds / PERIOD_S)
-    clock, perf = time.monotonic_ns, time.perf_counter
-    in_node_s = 0.0  # the emulator's share: its recv + handle (incl. its sends)
+    clock, perf = time.monotonic_ns, time.thread_time
+    in_node_s = 0.0  # the emulator's share: CPU time of its recv + handle (incl. its sends)
     with Timer() as t:
         for k in range(n):
             d.k = k
@@ -144,6 +144,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
     args = ap.parse_args(argv)
     contract = load_contract()
+    gc.freeze()  # as hydrarc-emulator does after start-up
     sec, rep = args.seconds, args.repeat
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; "
           f"{sec:g} s emulated per run, best of {rep}, period {PERIOD_S * 1e3:g} ms")
@@ -158,8 +159,8 @@ def main(argv=None) -> int:
     single = [node_rtf_single_thread(sec, contract) for _ in range(rep)]
     line("node + mini-daemon, one thread", [t for t, _ in single])
     share = min(s for _, s in single)
-    print(f"  {'  of which the emulator node (recv + handle)':44s} RTF {sec / share:6.1f} wall"
-          f"                ({share / sec * 1e3:6.1f} us per period)")
+    print(f"  {'  of which the emulator node (recv + handle)':44s}                 RTF {sec / share:6.1f} CPU"
+          f"   ({share / sec * 1e3:6.1f} us per period)")
     line("node run loop + mini-daemon thread", [node_rtf_threaded(sec, contract) for _ in range(rep)])
     return 0
 

@@ -14,6 +14,7 @@ that cannot be opened prints one line and exits 1.
 from __future__ import annotations
 
 import argparse
+import gc
 import signal
 import sys
 from typing import Sequence
@@ -75,6 +76,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     try:
         node = EmulatorNode(cfg, bus, contract)
+        gc.freeze()  # start-up objects out of the collector's way: fewer, shorter GC pauses in the loop
         print(f"{PROG}: {cfg.plant_model} plant on {cfg.bus.interface}/{cfg.bus.channel}, "
               f"{cfg.timing.mode} timing, period {cfg.timing.period_s * 1e3:g} ms", file=sys.stderr, flush=True)
         node.run(lambda: stop["requested"])

@@ -46,6 +46,7 @@ class PaperReducedPlant(PlantBase):
         friction_rate = (b + (fc + fs) / vc) / m
         stop_rate = math.sqrt(k_stop / m) + c_stop / m
         spool_rate_bound = 1.0 / tau
+        smooth_only = not (fc or fs)  # viscous friction only: skip the friction call (hot path)
 
         def deriv(s: State, current_a: float, force_n: float) -> State:
             x, v, pl, xv = s
@@ -53,8 +54,9 @@ class PaperReducedPlant(PlantBase):
             dpl = comp * (0.5 * (q1 - q2) - a * v - ctm * pl)
             if (pl >= pl_max and dpl > 0.0) or (pl <= pl_min and dpl < 0.0):
                 dpl = 0.0
-            force = (a * pl - friction_force(v, b, fc, fs, vs, vc)
-                     + end_stop_force(x, v, x_lo, x_hi, k_stop, c_stop) + force_n)
+            force = a * pl + force_n - (b * v if smooth_only else friction_force(v, b, fc, fs, vs, vc))
+            if x < x_lo or x > x_hi:
+                force += end_stop_force(x, v, x_lo, x_hi, k_stop, c_stop)
             return (v, force * inv_m, dpl, spool_rate(xv, current_a, kv, tau, xv_max))
 
         def rate_bound(s: State) -> tuple[float, float]:

@@ -45,6 +45,7 @@ class TwoChamberPlant(PlantBase):
         friction_rate = (b + (fc + fs) / vc) / m
         stop_rate = math.sqrt(k_stop / m) + c_stop / m
         spool_rate_bound = 1.0 / tau
+        smooth_only = not (fc or fs)  # viscous friction only: skip the friction call (hot path)
 
         def deriv(s: State, current_a: float, force_n: float) -> State:
             x, v, p1, p2, xv = s
@@ -59,8 +60,9 @@ class TwoChamberPlant(PlantBase):
                 dp1 = 0.0
             if p2 <= pv and dp2 < 0.0:
                 dp2 = 0.0
-            force = (a * (p1 - p2) - friction_force(v, b, fc, fs, vs, vc)
-                     + end_stop_force(x, v, x_lo, x_hi, k_stop, c_stop) + force_n)
+            force = a * (p1 - p2) + force_n - (b * v if smooth_only else friction_force(v, b, fc, fs, vs, vc))
+            if x < x_lo or x > x_hi:
+                force += end_stop_force(x, v, x_lo, x_hi, k_stop, c_stop)
             return (v, force * inv_m, dp1, dp2, spool_rate(xv, current_a, kv, tau, xv_max))
 
         def rate_bound(s: State) -> tuple[float, float]:
