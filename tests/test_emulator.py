@@ -313,3 +313,54 @@ def test_run_loop_heartbeats_and_clean_stop():
         thread.join(timeout=5)
         node_bus.shutdown()
         daemon_bus.shutdown()
+
+
+def test_realtime_mode_advances_the_plant_with_the_wall_clock():
+    rig = Rig(timing=TimingConfig(mode="realtime"))
+    try:
+        start = rig.node._started_wall_ns
+        rig.clock.now_ns = start
+        rig.send_cmd(False, 0.0)
+        rig.send_cmd(True, 0.01)
+        rig.clock.now_ns = start + 40_000_000          # 40 ms of wall time later
+        frames = rig.send_sync()                        # (send_sync adds 1 ms before the node sees it)
+        assert rig.node.t_ns == 41_000_000
+        reference = TwoChamberPlant(rig.cfg.plant)
+        s = reference.initial_state()
+        for _ in range(41):
+            s = reference.step(s, 0.01, 0.0, 1e-3)
+        (e,) = by_name(frames, "ENCODER")
+        assert e["ENCODER_Position"] == pytest.approx(s[0], abs=1e-7)
+        assert e["ENCODER_Position"] > 1e-3
+        # no command for 10 ms of wall time: the idle poll finds the timeout
+        rig.clock.now_ns += 10_000_000
+        rig.node.idle(rig.clock())
+        assert rig.node.driver.state is ValveState.FAILSAFE
+    finally:
+        rig.close()
+
+
+def test_paper_plant_variant_and_failsafe_spool_offset():
+    from hydrarc.emulator.valve_driver import ValveDriverConfig
+
+    rig = Rig(plant_model="paper", valve_driver=ValveDriverConfig(failsafe_spool_offset_m=-1e-4))
+    try:
+        enable(rig)
+        for _ in range(10):
+            rig.cycle(True, 0.01)
+        assert rig.node.plant.outputs(rig.node.state).spool_m > 2e-4
+        rig.send_cmd(True, 0.01, failsafe=True)
+        assert rig.node.driver.state is ValveState.FAILSAFE
+        x_at_failsafe = rig.node.state[0]
+        frames = []
+        for _ in range(60):
+            frames += rig.send_sync()
+        out = rig.node.plant.outputs(rig.node.state)
+        assert out.spool_m == pytest.approx(-1e-4, rel=1e-3)  # the fail-safe position, not null
+        assert out.position_m < x_at_failsafe - 5e-4             # and the axis drifts towards -x
+        assert out.p1_pa + out.p2_pa == pytest.approx(rig.cfg.plant.supply_pa)  # the paper's P1 + P2 = Ps
+        status = by_name(frames, "VALVE_STATUS")[-1]
+        assert status["VALVE_STATUS_Current"] == 0.0
+        assert status["VALVE_STATUS_FaultBits"] == ValveFaultBit.FAILSAFE_REQUESTED
+    finally:
+        rig.close()
