@@ -103,7 +103,7 @@ def plot_scenario(results: dict[str, SimResult], outdir: str | Path) -> list[Pat
             ax.set_ylabel(f"theta{j + 1}")
             ax.grid(alpha=0.3)
         axes[0].legend(loc="best", fontsize=7)
-        axes[0].set_title(f"Parameter estimates (grey: bounds; ARC(s) dashed = raw estimate), {tag}", fontsize=8)
+        axes[0].set_title(f"Estimates (grey: bounds; ARC(s) dashed: raw), {tag}", fontsize=8)
         axes[-1].set_xlabel("time [s]")
         written.append(_save(plt, fig, out / f"{sc}_theta.png"))
 
