@@ -110,6 +110,21 @@ def test_values_and_timestamps_are_the_encoded_ones(contract, run_log):
     assert log.t_s("TELEM_THETA").size == log["TELEM_THETA_Theta1"].size == 10
 
 
+def test_control_time_counts_syncs_not_the_wall_clock(contract, tmp_path):
+    """In lockstep the log's clock is the machine's speed; the SYNC count is the loop's time."""
+    frames, _ = run_frames(contract)
+    # Stretch the wall clock irregularly (a slow, jittery machine): control time must not move.
+    warped = [(T0_S + (t - T0_S) * (3.0 if i % 7 else 0.2) + i * 1e-4, fid, data)
+              for i, (t, fid, data) in enumerate(frames)]
+    path = tmp_path / "warped.log"
+    path.write_text("\n".join(line(*f) for f in warped))
+    log = read_candump_log(path, contract)
+    assert log.has_control_time
+    ct = log.control_t_s("TELEM_TRACKING_Error")
+    assert ct[:3] == pytest.approx([0.0, 0.01, 0.02], abs=1e-12)
+    assert np.diff(log.control_t_s("SYNC")) == pytest.approx(np.full(log.accepted["SYNC"] - 1, 1e-3))
+
+
 def test_counter_sequences_of_a_clean_run(contract, run_log):
     log = read_candump_log(run_log, contract)
     for name, seq in log.sequence.items():
@@ -195,7 +210,7 @@ def test_figures_show_the_signals_and_never_a_rejected_frame(contract, run_log):
     err_um = np.asarray(err_line.get_ydata())
     assert err_um.size == 50 and np.max(np.abs(err_um)) <= 20.001                  # µm, no 8000 µm spike
     t = np.asarray(err_line.get_xdata())
-    assert t[0] == pytest.approx(0.00021, abs=1e-6)                                # from the first frame
+    assert t[:3] == pytest.approx([0.0, 0.01, 0.02], abs=1e-9)   # control time: SYNC count x 1 ms
     theta_axes = figs["theta"].axes
     assert len(theta_axes) == 3
     for i, ax in enumerate(theta_axes):

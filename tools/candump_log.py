@@ -81,6 +81,11 @@ class CandumpLog(dict):
     path : Path
     times_s : dict[str, np.ndarray]
         Message name -> timestamps [s] (the log's clock) of its accepted frames.
+    control_times_s : dict[str, np.ndarray]
+        Message name -> control time [s] of its accepted frames: (accepted SYNC frames before
+        it - 1) x the SYNC period. In lockstep timing the wall clock says nothing about the
+        control loop's time (it runs as fast as the machine goes); the SYNC count does, in both
+        timing modes. Empty arrays when the log has no SYNC.
     accepted : dict[str, int]
         Message name -> accepted frames.
     rejected : dict[str, dict[str, int]]
@@ -103,6 +108,7 @@ class CandumpLog(dict):
         super().__init__()
         self.path = path
         self.times_s: dict[str, np.ndarray] = {}
+        self.control_times_s: dict[str, np.ndarray] = {}
         self.accepted: dict[str, int] = {}
         self.rejected: dict[str, dict[str, int]] = {}
         self.sequence: dict[str, SequenceStats] = {}
@@ -122,6 +128,16 @@ class CandumpLog(dict):
             return self.times_s[self._message_of[name]]
         except KeyError:
             raise KeyError(f"{self.path.name}: no signal or message {name!r} in the log") from None
+
+    def control_t_s(self, name: str) -> np.ndarray:
+        """Control time [s] (SYNC count x period) of a signal's (or a message's) values."""
+        self.t_s(name)  # the same KeyError for an unknown name
+        return self.control_times_s[name if name in self.control_times_s else self._message_of[name]]
+
+    @property
+    def has_control_time(self) -> bool:
+        """True when the log has SYNC frames to count control time by."""
+        return self.accepted.get("SYNC", 0) > 0
 
     @property
     def rejected_total(self) -> int:
@@ -208,6 +224,10 @@ def read_candump_log(path: str | Path, contract, channel: str | None = None) -> 
     checkers = {}
     rows: dict[str, list[tuple]] = {}
     stamps: dict[str, list[float]] = {}
+    cycles: dict[str, list[int]] = {}
+    syncs = 0
+    sync_id = contract.message("SYNC").frame_id
+    sync_period_s = contract.message("SYNC").cycle_time_s
     by_id = contract.by_frame_id
     for msg in _frames(p, log):
         log.frames += 1
@@ -227,10 +247,14 @@ def read_candump_log(path: str | Path, contract, channel: str | None = None) -> 
             checker = checkers[codec.name] = FrameChecker(codec, check_sequence=False)
             rows[codec.name] = []
             stamps[codec.name] = []
+            cycles[codec.name] = []
         data = bytes(msg.data)
         if checker.check(data, msg.dlc, int(msg.timestamp * 1e9)) == ACCEPTED:
+            if msg.arbitration_id == sync_id:
+                syncs += 1
             rows[codec.name].append(checker.values)
             stamps[codec.name].append(msg.timestamp)
+            cycles[codec.name].append(max(syncs - 1, 0))
     if log.frames == 0:
         if log.bad_lines:
             raise LogError(f"{p}: not a candump -L log (no CAN frame; first bad line {log.first_bad_line})")
@@ -242,6 +266,7 @@ def read_candump_log(path: str | Path, contract, channel: str | None = None) -> 
         if reasons:
             log.rejected[name] = reasons
         log.times_s[name] = np.asarray(stamps[name], dtype=np.float64)
+        log.control_times_s[name] = np.asarray(cycles[name], dtype=np.float64) * sync_period_s
         table = rows[name]
         for i, spec in enumerate(codec.signals):
             dtype = np.int64 if spec.is_integer else np.float64

@@ -44,13 +44,18 @@ class _Series:
 
     def __init__(self, log: CandumpLog) -> None:
         self.log = log
-        self.t0_s = log.start_s or 0.0
+        # Control time (SYNC count x period) where the log has SYNC frames: in lockstep the
+        # wall clock of the log says nothing about the loop's time.
+        self.control_time = log.has_control_time
+        self.t0_s = 0.0 if self.control_time else (log.start_s or 0.0)
+        self.time_label = "control time [s] (SYNC count x period)" if self.control_time else "time [s]"
 
     def has(self, *signals: str) -> bool:
         return all(s in self.log and self.log[s].size for s in signals)
 
     def get(self, signal: str, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-        return self.log.t_s(signal) - self.t0_s, self.log[signal] * scale
+        t = self.log.control_t_s(signal) if self.control_time else self.log.t_s(signal) - self.t0_s
+        return t, self.log[signal] * scale
 
 
 def _draw_tracking_error(ax, s: _Series) -> None:
@@ -145,7 +150,7 @@ def make_figures(log: CandumpLog, contract=None) -> dict:
         fig = Figure(figsize=(8, 2.2 + 1.6 * rows), layout="constrained")
         axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
         draw(axes if rows > 1 else axes[0])
-        axes[-1].set_xlabel("time [s]")
+        axes[-1].set_xlabel(s.time_label)
         for ax in axes:
             ax.grid(True, lw=0.3)
         fig.suptitle(f"{title}: {name.replace('_', ' ')}", fontsize="medium")
@@ -161,7 +166,7 @@ def make_figures(log: CandumpLog, contract=None) -> dict:
             k += r
         if has_state:
             _draw_state(axes[k], s, state_names)
-        axes[-1].set_xlabel("time [s]")
+        axes[-1].set_xlabel(s.time_label)
         for ax in axes:
             ax.grid(True, lw=0.3)
         fig.suptitle(title, fontsize="medium")
