@@ -1,0 +1,527 @@
+"""hydrarcd in realtime timing against the emulator, as two processes, for >= 60 s (prints figures).
+
+Issue 4 §7. Not a test: it never passes or fails, it prints what it measured.
+
+    .venv/bin/python benchmarks/daemon_realtime.py [--duration 60] [--placement same-cpu|split|free]
+                                                   [--no-rt] [--no-recover] [--out DIR]
+
+What runs
+    ``hydrarc-emulator`` and ``hydrarcd`` (their real command lines, through
+    ``benchmarks/instrumented.py``, which only switches on the daemon loop's per-cycle timing
+    records and saves the emulator's receive counters), both ``--timing realtime`` at 1 kHz,
+    the paper's sine with ARC(d), ``supervisor.auto_enable``. Separate interpreters: the
+    emulator's physics never holds the daemon's GIL.
+
+Bus
+    ``socketcan``/``vcan0`` where this host has it. Otherwise python-can's ``udp_multicast``
+    (239.74.163.2) inside a private network namespace that this script creates (``unshare -n``,
+    root) and checks to contain nothing but ``lo`` before anything starts (``netns.py``): no
+    datagram can leave the machine. udp_multicast drops frames in bursts and every socket also
+    receives its own frames (multicast loop); both are counted, not hidden.
+
+Placement (``--placement``, with SCHED_FIFO unless ``--no-rt``)
+    ``same-cpu`` (default): daemon (FIFO 80, the daemon's own ``realtime:`` config: priority,
+    affinity, mlockall, gc freeze) and emulator (``chrt -f 70``) share the last CPU; the other
+    CPU is left to the rest of the machine. ``split``: emulator on CPU 0. ``free``: no pinning.
+    Why same-cpu is the default on this VM: a wake-up across vCPUs costs ~0.2-0.3 ms here
+    (idle vCPU exits), more than the emulator's whole response; see ``benchmarks/README.md``.
+
+Operator (``--no-recover`` to switch off)
+    The benchmark listens to TELEM_STATUS; when the daemon is in SAFE it sends OPERATOR_CMD
+    RESET (the ``hydrarcctl reset`` frame) every 0.2 s until it is accepted, so that a SAFE
+    episode does not turn the rest of the run into a measurement of the idle path. Every SAFE
+    episode is reported with its fault code.
+
+Figures (per control cycle; ``law`` = cycles in which ARC(d) ran, TRACKING with samples)
+    compute   samples in -> VALVE_CMD sent (the daemon's ``DaemonLoop`` clock points)
+    cycle     SYNC sent -> VALVE_CMD sent (includes the emulator's answer over the bus)
+    start     SYNC sent - absolute deadline (t0 + k * period; never drifts)
+    period    |SYNC-to-SYNC interval - period|
+    deadline misses (VALVE_CMD after the next deadline, skipped slots), loop watchdog misses,
+    frames lost on each side (alive-counter gaps, samples missing or late in a cycle), SAFE
+    episodes, tracking error; then ``benchmarks/controller_step.py`` (the law alone).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+
+from netns import MARK_ENV, default_group, enter_private_netns, interfaces, vcan0_available  # noqa: E402
+
+PERIOD_S = 0.001
+DAEMON_FIFO, EMULATOR_FIFO = 80, 70
+
+
+# --------------------------------------------------------------------------------------------- setup
+def choose_bus() -> tuple[str, str]:
+    """``(interface, channel)``: vcan0 when present, else udp_multicast in a private netns."""
+    if os.environ.get(MARK_ENV) != "1" and vcan0_available():
+        return "socketcan", "vcan0"
+    enter_private_netns()  # re-executes under unshare -n; returns only inside, lo alone
+    return "udp_multicast", default_group()
+
+
+def cpus_for(placement: str) -> tuple[int | None, int | None, int | None]:
+    """CPU of (daemon, emulator, this process) for a placement."""
+    cpus = sorted(os.sched_getaffinity(0))
+    last, first = cpus[-1], cpus[0]
+    if placement == "same-cpu":
+        return last, last, first if first != last else None
+    if placement == "split":
+        return last, first, first
+    return None, None, None
+
+
+def write_configs(out: Path, interface: str, channel: str, args, daemon_cpu: int | None) -> tuple[Path, Path]:
+    """daemon.yaml / emulator.yaml for the run: the repository's files plus the benchmark's keys."""
+    import yaml
+
+    from hydrarc.config import load_yaml
+
+    d = load_yaml(REPO / "config" / "daemon.yaml") or {}
+    d["bus"] = dict(d.get("bus") or {}, interface=interface, channel=channel)
+    d.setdefault("loop", {})["timing"] = "realtime"
+    d.setdefault("supervisor", {})["auto_enable"] = True
+    d.setdefault("sensors", {})["velocity_source"] = args.velocity_source
+    d.setdefault("controller", {})["law"] = args.controller
+    d.setdefault("trajectory", {})["name"] = args.trajectory
+    d["dbc"] = None  # the packaged dbc/hydrarc.dbc
+    if args.sample_window_s is not None:
+        d["loop"]["sample_window_s"] = args.sample_window_s
+    if not args.no_rt:
+        d["realtime"] = {"sched_fifo_priority": DAEMON_FIFO, "cpu_affinity": [] if daemon_cpu is None else [daemon_cpu],
+                         "mlockall": True, "gc_freeze": True, "gc_disable": False}
+    else:
+        d["realtime"] = {}
+    e = load_yaml(REPO / "config" / "emulator.yaml") or {}
+    e["bus"] = dict(e.get("bus") or {}, interface=interface, channel=channel)
+    e.setdefault("timing", {})["mode"] = "realtime"
+    e["dbc"] = None
+    dpath, epath = out / "daemon.yaml", out / "emulator.yaml"
+    dpath.write_text(yaml.safe_dump(d, sort_keys=False))
+    epath.write_text(yaml.safe_dump(e, sort_keys=False))
+    return dpath, epath
+
+
+def _prefix(rt: bool, cpu: int | None, prio: int | None) -> list[str]:
+    cmd: list[str] = []
+    if rt and prio is not None:
+        cmd += ["chrt", "-f", str(prio)]
+    if cpu is not None:
+        cmd += ["taskset", "-c", str(cpu)]
+    return cmd
+
+
+class Reader(threading.Thread):
+    """Copies a child's stderr to a file and remembers whether a marker line was seen."""
+
+    def __init__(self, pipe, path: Path, marker: str) -> None:
+        super().__init__(daemon=True)
+        self.pipe, self.path, self.marker = pipe, path, marker
+        self.seen = threading.Event()
+
+    def run(self) -> None:
+        with open(self.path, "w", encoding="utf-8") as f:
+            for line in iter(self.pipe.readline, ""):
+                f.write(line)
+                f.flush()
+                if self.marker in line:
+                    self.seen.set()
+
+
+class Watcher(threading.Thread):
+    """The benchmark's own bus node (in this process, on another CPU than the daemon).
+
+    * Bus timeline: kernel receive timestamps (SO_TIMESTAMPNS, taken when the frame is delivered,
+      i.e. in the sender's context on loopback/vcan) of every SYNC, ENCODER, PRESSURE,
+      VALVE_STATUS and VALVE_CMD, so each cycle splits into emulator answer and daemon compute as
+      seen on the bus, independent of this thread's own scheduling. Frames this socket itself
+      dropped show as alive-counter gaps and are counted separately.
+    * Operator: on TELEM_STATUS State SAFE it sends OPERATOR_CMD RESET (the ``hydrarcctl reset``
+      frame) every ``retry_s`` until the state leaves SAFE (``recover``).
+    """
+
+    TIMELINE = ("SYNC", "ENCODER", "PRESSURE", "VALVE_STATUS", "VALVE_CMD")
+
+    def __init__(self, interface: str, channel: str, recover: bool, max_frames: int, retry_s: float = 0.2) -> None:
+        super().__init__(daemon=True)
+        import numpy as np
+
+        from hydrarc.canbus import BusConfig, open_bus
+        from hydrarc.dbc.contract import load_contract
+
+        self.contract = load_contract()
+        status = self.contract.message("TELEM_STATUS")
+        self.status_codec = status
+        self.i_state = status.index("TELEM_STATUS_State")
+        self.i_fault = status.index("TELEM_STATUS_FaultCode")
+        self.ids = {self.contract.message(name).frame_id: i for i, name in enumerate(self.TIMELINE)}
+        self.bus = open_bus(BusConfig(interface=interface, channel=channel))
+        sock = getattr(getattr(self.bus, "_multicast", None), "_socket", None) or getattr(self.bus, "socket", None)
+        if sock is not None:  # room for bursts while this thread is not scheduled
+            import socket as _socket
+            try:
+                sock.setsockopt(_socket.SOL_SOCKET, _socket.SO_RCVBUF, 8 << 20)
+            except OSError:
+                pass
+        self.recover, self.retry_s = recover, retry_s
+        self.stop = threading.Event()
+        self.episodes: list[dict] = []  # {"t_s", "fault", "resets_sent", "left_s"}
+        self.resets_sent = 0
+        self.status_frames = 0
+        self.t_s = np.zeros(max_frames)          # kernel timestamp [s]
+        self.kind = np.zeros(max_frames, np.int8)  # index into TIMELINE
+        self.counter = np.zeros(max_frames, np.int8)
+        self.n = 0
+
+    def run(self) -> None:
+        import can
+
+        from hydrarc.dbc.contract import DaemonState, FaultCode
+        from hydrarc.tools.ctl import build_operator_frame
+
+        t0 = time.monotonic()
+        last_reset = -1e9
+        counter = 0
+        in_safe = False
+        ids, status_id = self.ids, self.status_codec.frame_id
+        cap = len(self.t_s)
+        while not self.stop.is_set():
+            msg = self.bus.recv(0.1)
+            if msg is None:
+                continue
+            fid = msg.arbitration_id
+            kind = ids.get(fid)
+            if kind is not None:
+                if self.n < cap:
+                    self.t_s[self.n] = msg.timestamp
+                    self.kind[self.n] = kind
+                    self.counter[self.n] = msg.data[1] & 0x0F if len(msg.data) > 1 else 0
+                    self.n += 1
+                continue
+            if fid != status_id:
+                continue
+            values = self.status_codec.decode_checked(bytes(msg.data))
+            if values is None:
+                continue
+            self.status_frames += 1
+            now = time.monotonic() - t0
+            state = values[self.i_state]
+            if state == DaemonState.SAFE:
+                fault = values[self.i_fault]
+                if not in_safe:
+                    in_safe = True
+                    self.episodes.append({"t_s": round(now, 3), "fault": FaultCode(fault).name,
+                                          "resets_sent": 0, "left_s": None})
+                if fault == FaultCode.SHUTDOWN or not self.recover or now - last_reset < self.retry_s:
+                    continue
+                fid, payload, _ = build_operator_frame(self.contract, "reset", counter=counter)
+                counter = (counter + 1) % 15
+                try:
+                    self.bus.send(can.Message(arbitration_id=fid, data=payload, is_extended_id=False))
+                    self.resets_sent += 1
+                    self.episodes[-1]["resets_sent"] += 1
+                except can.CanError:
+                    pass
+                last_reset = now
+            elif in_safe:
+                in_safe = False
+                self.episodes[-1]["left_s"] = round(now, 3)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=2)
+        self.bus.shutdown()
+
+    def timeline(self) -> dict:
+        """Per SYNC seen: delay to the first ENCODER, PRESSURE, VALVE_STATUS, VALVE_CMD after it
+        (before the next SYNC) [us]; NaN where the frame is missing. Plus this socket's losses."""
+        import numpy as np
+
+        n = self.n
+        t, kind, ctr = self.t_s[:n], self.kind[:n], self.counter[:n]
+        lost = {}
+        for i, name in enumerate(self.TIMELINE):
+            c = ctr[kind == i].astype(np.int64)
+            lost[name] = int(np.sum((np.diff(c) % 15) - 1)) if len(c) > 1 else 0
+        syncs = np.flatnonzero(kind == 0)
+        out = {name: np.full(len(syncs), np.nan) for name in self.TIMELINE[1:]}
+        bounds = np.append(syncs, n)
+        for j in range(len(syncs)):
+            a, b = bounds[j], bounds[j + 1]
+            for idx in range(a + 1, b):
+                name = self.TIMELINE[kind[idx]]
+                col = out[name]
+                if np.isnan(col[j]):
+                    col[j] = (t[idx] - t[a]) * 1e6
+        return {"delays_us": out, "watcher_lost": lost, "frames": n}
+
+
+def _stop(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5)
+
+
+def run(args, interface: str, channel: str, out: Path) -> dict:
+    daemon_cpu, emulator_cpu, own_cpu = cpus_for(args.placement)
+    if own_cpu is not None:
+        os.sched_setaffinity(0, {own_cpu})
+    dcfg, ecfg = write_configs(out, interface, channel, args, daemon_cpu)
+    py = sys.executable
+    inst = str(HERE / "instrumented.py")
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env.pop("NOTIFY_SOCKET", None)
+    emu_cmd = _prefix(not args.no_rt, emulator_cpu, EMULATOR_FIFO) + [
+        py, inst, "hydrarc-emulator", str(out / "emulator-stats.json"), "--", "--config", str(ecfg)]
+    # the daemon sets its own priority and affinity from its config (realtime: section); without
+    # RT the placement is still applied with taskset
+    daemon_prefix = [] if not args.no_rt else _prefix(False, daemon_cpu, None)
+    daemon_cmd = daemon_prefix + [py, inst, "hydrarcd", str(out / "daemon-timing.npz"), "--",
+                                  "--config", str(dcfg), "--duration", f"{args.duration:g}",
+                                  "--summary-json", str(out / "summary.json")]
+    (out / "commands.txt").write_text(" ".join(emu_cmd) + "\n" + " ".join(daemon_cmd) + "\n")
+    watcher = Watcher(interface, channel, recover=not args.no_recover,
+                      max_frames=int((args.duration + 30) / PERIOD_S * 4.5))
+    emu = subprocess.Popen(emu_cmd, cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.PIPE, text=True)
+    emu_reader = Reader(emu.stderr, out / "emulator.log", "timing, period")
+    emu_reader.start()
+    result: dict = {"interface": interface, "channel": channel}
+    try:
+        if not emu_reader.seen.wait(60):
+            raise RuntimeError(f"the emulator did not start (see {out / 'emulator.log'})")
+        time.sleep(0.5)
+        watcher.start()
+        t_start = time.monotonic()
+        daemon = subprocess.Popen(daemon_cmd, cwd=REPO, env=env, stdin=subprocess.DEVNULL,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        d_reader = Reader(daemon.stderr, out / "daemon.log", "stopped (")
+        d_reader.start()
+        try:
+            _, status, rusage = os.wait4(_wait_with_timeout(daemon, args.duration + 60), 0)
+            daemon.returncode = os.waitstatus_to_exitcode(status)
+        finally:
+            _stop(daemon)
+        result["daemon_exit"] = daemon.returncode
+        result["daemon_wall_s"] = time.monotonic() - t_start
+        result["daemon_cpu_s"] = rusage.ru_utime + rusage.ru_stime
+        result["daemon_involuntary_switches"] = rusage.ru_nivcsw
+        d_reader.join(timeout=5)
+    finally:
+        watcher.close()
+        _stop(emu)
+        emu_reader.join(timeout=5)
+    result["emulator_exit"] = emu.returncode
+    result["operator"] = {"episodes": watcher.episodes, "resets_sent": watcher.resets_sent,
+                          "status_frames": watcher.status_frames}
+    result["timeline"] = watcher.timeline()
+    return result
+
+
+def _wait_with_timeout(proc: subprocess.Popen, timeout_s: float) -> int:
+    """Block until ``proc`` has exited (without reaping it, so wait4 gets its rusage)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            info = os.waitid(os.P_PID, proc.pid, os.WEXITED | os.WNOWAIT | os.WNOHANG)
+        except ChildProcessError:
+            return proc.pid
+        if info is not None and info.si_pid == proc.pid:
+            return proc.pid
+        if time.monotonic() > deadline:
+            proc.kill()
+        time.sleep(0.05)
+
+
+# --------------------------------------------------------------------------------------------- figures
+def _p(a, scale: float = 1e-3) -> str:
+    import numpy as np
+
+    if len(a) == 0:
+        return "     n/a"
+    p50, p99, p999 = np.percentile(a, [50, 99, 99.9])
+    return (f"{p50 * scale:8.1f} {p99 * scale:8.1f} {p999 * scale:8.1f} {np.max(a) * scale:8.1f}")
+
+
+def analyse(out: Path, result: dict) -> dict:
+    """Read the run's records and print the figures; returns them (also saved as result.json)."""
+    import numpy as np
+
+    from hydrarc.dbc.contract import DaemonState
+
+    d = np.load(out / "daemon-timing.npz")
+    summary = json.loads((out / "summary.json").read_text())
+    emu = json.loads((out / "emulator-stats.json").read_text())
+    compute, cycle, start = d["compute_ns"], d["cycle_ns"], d["jitter_ns"]
+    state, fresh, law = d["state"], d["fresh"], d["law"].astype(bool)
+    n = len(compute)
+    period_ns = int(d["period_ns"])
+    # SYNC-to-SYNC interval deviation; cycles whose index jumped (skipped slots) are left out
+    interval_dev = np.abs(np.diff(start.astype(np.int64)))
+    k = np.arange(n)
+    status_cycle = (k % 5) == 0  # the valve driver answers SYNC counters 0, 5, 10 (k mod 15)
+    missing_enc = int(np.sum((fresh & 1) == 0))
+    missing_prs = int(np.sum((fresh & 2) == 0))
+    missing_vs = int(np.sum(((fresh & 4) == 0) & status_cycle))
+    tracking = state == DaemonState.TRACKING
+    misses = int(d["deadline_misses"])
+    over_budget = int(np.sum(compute > 150_000))
+    figures = {
+        "cycles": n, "law_cycles": int(law.sum()), "tracking_cycles": int(tracking.sum()),
+        "compute_us_all": _q(compute), "compute_us_law": _q(compute[law]),
+        "cycle_us_law": _q(cycle[law]), "start_late_us": _q(start), "period_dev_us": _q(interval_dev),
+        "deadline_misses": misses, "skipped_cycles": int(d["skipped_cycles"]),
+        "watchdog_misses": int(d["watchdog_misses"]), "compute_over_150us": over_budget,
+        "daemon_side": {"lost_frames": summary.get("lost_frames"), "rejected": summary.get("rejected"),
+                        "late_frames": summary.get("late_frames"), "surplus_frames": summary.get("surplus_frames"),
+                        "foreign_frames": summary.get("foreign_frames"),
+                        "cycles_without_ENCODER": missing_enc, "cycles_without_PRESSURE": missing_prs,
+                        "status_cycles_without_VALVE_STATUS": missing_vs,
+                        "held_cycles": summary.get("held_cycles")},
+        "emulator_side": {"SYNC": emu["SYNC"], "VALVE_CMD": emu["VALVE_CMD"], "cycles": emu["cycles"],
+                          "valve_state_at_end": emu["valve_state"], "send_errors": emu["send_errors"]},
+        "safe_episodes": result["operator"]["episodes"], "resets_sent": result["operator"]["resets_sent"],
+        "max_abs_error_m": summary.get("max_abs_error_m"), "rms_error_m": summary.get("rms_error_m"),
+        "final_state": summary.get("state"), "final_fault": summary.get("fault"),
+        "daemon_cpu_share": result["daemon_cpu_s"] / max(1e-9, result["daemon_wall_s"]),
+        "daemon_involuntary_switches": result["daemon_involuntary_switches"],
+    }
+    hdr = f"{'':34s} {'p50':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>8s}   [us]"
+    print(hdr)
+    print(f"{'compute, law cycles':34s} {_p(compute[law])}   ({law.sum()} cycles)")
+    print(f"{'compute, all cycles':34s} {_p(compute)}   ({n} cycles)")
+    print(f"{'cycle SYNC->VALVE_CMD, law cycles':34s} {_p(cycle[law])}")
+    print(f"{'start lateness vs deadline':34s} {_p(start)}")
+    print(f"{'period jitter |dT - 1 ms|':34s} {_p(interval_dev)}")
+    tl = result["timeline"]
+    for name, col in tl["delays_us"].items():
+        seen = col[~np.isnan(col)]
+        print(f"{'bus: SYNC -> ' + name:34s} {_p(seen, 1.0)}   ({len(seen)} of {len(col)} SYNCs)")
+    figures["bus_timeline_us"] = {name: _q(col[~np.isnan(col)] * 1e3) for name, col in tl["delays_us"].items()}
+    figures["watcher_lost"] = tl["watcher_lost"]
+    print(f"deadline misses {misses} of {n} cycles ({int(d['skipped_cycles'])} skipped slots), "
+          f"loop watchdog misses {int(d['watchdog_misses'])}; compute > 150 us in {over_budget} cycles "
+          f"({100 * over_budget / max(1, n):.2f} %)")
+    ds = figures["daemon_side"]
+    lost_d = sum((ds["lost_frames"] or {}).values())
+    print(f"frames lost, daemon side: counter gaps {ds['lost_frames'] or {}}, rejected {ds['rejected'] or {}}, "
+          f"late (after the sample window) {ds['late_frames']}; cycles without ENCODER {missing_enc}, "
+          f"without PRESSURE {missing_prs}, status cycles without VALVE_STATUS {missing_vs}; "
+          f"held (law skipped) {ds['held_cycles']}")
+    es = figures["emulator_side"]
+    print(f"frames lost, emulator side: SYNC lost {es['SYNC']['lost']} rejected {es['SYNC']['rejected'] or {}}, "
+          f"VALVE_CMD lost {es['VALVE_CMD']['lost']} rejected {es['VALVE_CMD']['rejected'] or {}}; "
+          f"SYNCs answered {es['cycles']} of {n}")
+    eps = figures["safe_episodes"]
+    real_eps = [e for e in eps if e["fault"] != "SHUTDOWN"]
+    print(f"SAFE episodes {len(real_eps)}: " + (", ".join(
+        f"{e['fault']} at {e['t_s']:.2f} s" + (f" (reset after {e['left_s'] - e['t_s']:.2f} s)" if e['left_s'] else "")
+        for e in real_eps[:8]) or "none") + ("" if len(real_eps) <= 8 else ", ..."))
+    print(f"tracking (TRACKING {tracking.sum()} of {n} cycles): max |e| {_um(summary.get('max_abs_error_m'))}, "
+          f"rms {_um(summary.get('rms_error_m'))}; final state {summary.get('state')} ({summary.get('fault')})")
+    print(f"daemon CPU {100 * figures['daemon_cpu_share']:.0f} % of wall time (includes the pre-deadline spin), "
+          f"{result['daemon_involuntary_switches']} involuntary context switches; lost frames total "
+          f"daemon side {lost_d}, emulator side {es['SYNC']['lost'] + es['VALVE_CMD']['lost']}, "
+          f"the benchmark's own socket {sum(tl['watcher_lost'].values())} (timeline only)")
+    return figures
+
+
+def _q(a) -> dict:
+    import numpy as np
+
+    if len(a) == 0:
+        return {}
+    p50, p99, p999 = np.percentile(a, [50, 99, 99.9])
+    return {"p50": round(p50 / 1e3, 1), "p99": round(p99 / 1e3, 1), "p99.9": round(p999 / 1e3, 1),
+            "max": round(float(np.max(a)) / 1e3, 1), "n": int(len(a))}
+
+
+def _um(v) -> str:
+    return "n/a" if v is None else f"{v * 1e6:.1f} um"
+
+
+def controller_step() -> str:
+    """``benchmarks/controller_step.py`` (the control engineer's), run after the realtime part."""
+    r = subprocess.run([sys.executable, str(HERE / "controller_step.py"), "--steps", "3000", "--repeat", "5"],
+                       cwd=REPO, capture_output=True, text=True, timeout=600)
+    return (r.stdout.strip() or r.stderr.strip())
+
+
+# --------------------------------------------------------------------------------------------- main
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration", type=float, default=60.0, help="control time of the daemon run [s] (>= 60 for §7)")
+    ap.add_argument("--placement", choices=("same-cpu", "split", "free"), default="same-cpu")
+    ap.add_argument("--no-rt", action="store_true", help="SCHED_OTHER for both (the service without realtime:)")
+    ap.add_argument("--no-recover", action="store_true", help="leave SAFE alone (no operator RESET)")
+    ap.add_argument("--controller", choices=("arcd", "arcs", "drc", "baseline"), default="arcd")
+    ap.add_argument("--trajectory", choices=("sine", "fast-sine", "point-to-point", "hold"), default="sine")
+    ap.add_argument("--velocity-source", choices=("encoder", "estimator"), default="encoder")
+    ap.add_argument("--sample-window-s", type=float, default=None, help="override loop.sample_window_s")
+    ap.add_argument("--skip-controller-step", action="store_true")
+    ap.add_argument("--out", help="folder for configs, logs, records (default: a new temp folder)")
+    args = ap.parse_args()
+    if not (args.duration > 0):
+        ap.error("--duration must be positive")
+    interface, channel = choose_bus()
+    for tool in ("chrt", "taskset"):
+        if shutil.which(tool) is None and (args.placement != "free" or not args.no_rt):
+            print(f"daemon_realtime: {tool} not found (util-linux)", file=sys.stderr)
+            return 1
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="hydrarc-bench-"))
+    out.mkdir(parents=True, exist_ok=True)
+    load0 = os.getloadavg()
+    where = (f"udp_multicast {channel} in a private netns (interfaces: {', '.join(interfaces())})"
+             if interface == "udp_multicast" else f"{interface}/{channel}")
+    print(f"# {time.strftime('%Y-%m-%d %H:%M')} {platform.node()}, {os.cpu_count()} CPUs, kernel "
+          f"{platform.release()}, Python {platform.python_version()}; load {load0[0]:.2f} {load0[1]:.2f}")
+    print(f"# bus {where}; {args.controller}, {args.trajectory}, velocity from {args.velocity_source}; "
+          f"{args.duration:g} s at 1 kHz; placement {args.placement}, "
+          f"{'SCHED_OTHER' if args.no_rt else f'SCHED_FIFO daemon {DAEMON_FIFO} / emulator {EMULATOR_FIFO}'}; "
+          f"operator reset {'off' if args.no_recover else 'on'}; records in {out}", flush=True)
+    try:
+        result = run(args, interface, channel, out)
+    except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+        print(f"daemon_realtime: {exc}", file=sys.stderr)
+        return 1
+    if result.get("daemon_exit") != 0 or not (out / "summary.json").exists():
+        print(f"daemon_realtime: hydrarcd exited {result.get('daemon_exit')}; see {out / 'daemon.log'}",
+              file=sys.stderr)
+        return 1
+    load1 = os.getloadavg()
+    figures = analyse(out, result)
+    figures.update(load_before=load0, load_after=load1, interface=interface, channel=channel,
+                   placement=args.placement, rt=not args.no_rt, duration_s=args.duration)
+    print(f"# load after {load1[0]:.2f} {load1[1]:.2f} (other jobs share these 2 CPUs)")
+    if not args.skip_controller_step:
+        print("controller step alone (benchmarks/controller_step.py):")
+        text = controller_step()
+        print("  " + text.replace("\n", "\n  "))
+        figures["controller_step"] = text
+    (out / "result.json").write_text(json.dumps(figures, indent=2, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,143 @@
+"""Run the real ``hydrarcd`` / ``hydrarc-emulator`` CLI with the benchmark's per-cycle records.
+
+::
+
+    python benchmarks/instrumented.py hydrarcd OUT.npz -- --config ... --timing realtime ...
+    python benchmarks/instrumented.py hydrarc-emulator OUT.json -- --config ... --timing realtime
+
+``hydrarcd``: the unchanged :func:`hydrarc.daemon.cli.main`, with the loop's own per-cycle
+timing records switched on (``DaemonLoop(record_timing=True)``, the daemon's benchmark hook) and
+written to ``OUT.npz`` after the run: ``compute_ns`` (samples in -> VALVE_CMD sent), ``cycle_ns``
+(SYNC sent -> VALVE_CMD sent), ``jitter_ns`` (SYNC sent - deadline), one entry per cycle, plus
+the loop's counters; and a per-cycle trace of the core read after each cycle (outside the timed
+interval, from ``ControlCycle.note_cycle_timing``): supervisor ``state``, ``fresh`` (bit 0
+ENCODER, bit 1 PRESSURE, bit 2 VALVE_STATUS of that cycle), ``law`` (the law ran this cycle),
+``current_a``, ``position_m``, ``error_m``, ``p1_pa``, ``p2_pa``. The CLI does not expose these records yet (its ``--summary-json`` has the
+maxima only); once it does, the benchmark can run ``hydrarcd`` directly.
+
+``hydrarc-emulator``: the unchanged :func:`hydrarc.emulator.cli.main`; after the node stops, the
+emulator's receive counters are written to ``OUT.json``: SYNC and VALVE_CMD accepted, lost (alive
+counter gaps), rejected by reason, the valve driver's final state and fault bits, frames sent and
+send errors. The frames the emulator lost are the other half of "frames lost".
+
+Nothing in the control or emulation path is replaced; only the end of a run is observed.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+
+class _Trace:
+    """Per-cycle values of the core, in numpy blocks grown rarely (no per-cycle allocation)."""
+
+    _BLOCK = 1 << 16
+    _FIELDS = (("state", "i1"), ("fresh", "i1"), ("law", "i1"), ("current_a", "f8"),
+               ("position_m", "f8"), ("error_m", "f8"), ("p1_pa", "f8"), ("p2_pa", "f8"))
+
+    def __init__(self) -> None:
+        import numpy as np
+
+        self._np = np
+        self.n = 0
+        self.cols = {name: np.zeros(self._BLOCK, dtype) for name, dtype in self._FIELDS}
+        self._held = 0
+
+    def record(self, core) -> None:
+        i = self.n
+        cols = self.cols
+        if i >= len(cols["state"]):
+            for name in cols:
+                cols[name] = self._np.concatenate([cols[name], self._np.zeros_like(cols[name][:self._BLOCK])])
+        cols["state"][i] = int(core.supervisor.state)
+        fresh = (1 if core._enc_fresh else 0) | (2 if core._pres_fresh else 0) | (4 if core._vs_fresh else 0)
+        cols["fresh"][i] = fresh
+        held = core.held_cycles
+        cols["law"][i] = 1 if (core._engaged and fresh & 3 == 3 and held == self._held) else 0
+        self._held = held
+        cols["current_a"][i] = core.current_a
+        cols["position_m"][i] = core._position_m
+        cols["error_m"][i] = core.error_m
+        cols["p1_pa"][i] = core._p1_pa
+        cols["p2_pa"][i] = core._p2_pa
+        self.n = i + 1
+
+    def arrays(self) -> dict:
+        return {name: col[:self.n] for name, col in self.cols.items()}
+
+
+def _run_daemon(out_path: str, argv: list[str]) -> int:
+    import numpy as np
+
+    from hydrarc.daemon import cli, cycle, loop
+
+    original_init = loop.DaemonLoop.__init__
+    original_run = loop.DaemonLoop.run
+    original_note = cycle.ControlCycle.note_cycle_timing
+    trace = _Trace()
+
+    def note(self, cycle_ns, deadline_misses):
+        original_note(self, cycle_ns, deadline_misses)
+        trace.record(self)
+
+    def init(self, *args, **kwargs):
+        kwargs["record_timing"] = True
+        original_init(self, *args, **kwargs)
+
+    def run(self, max_cycles=None):
+        try:
+            return original_run(self, max_cycles)
+        finally:
+            tm = self.timing
+            np.savez(out_path,
+                     compute_ns=np.asarray(tm.compute_ns, dtype=np.int64),
+                     cycle_ns=np.asarray(tm.cycle_ns, dtype=np.int64),
+                     jitter_ns=np.asarray(tm.jitter_ns, dtype=np.int64),
+                     deadline_misses=tm.deadline_misses, skipped_cycles=tm.skipped_cycles,
+                     watchdog_misses=tm.watchdog_misses, send_errors=self.send_errors,
+                     period_ns=self.period_ns, **trace.arrays())
+
+    loop.DaemonLoop.__init__ = init
+    loop.DaemonLoop.run = run
+    cycle.ControlCycle.note_cycle_timing = note
+    return cli.main(argv)
+
+
+def _run_emulator(out_path: str, argv: list[str]) -> int:
+    from hydrarc.emulator import cli, node
+
+    original_run = node.EmulatorNode.run
+
+    def run(self, should_stop):
+        try:
+            return original_run(self, should_stop)
+        finally:
+            stats = {}
+            for name, ck in (("SYNC", self.sync_checker), ("VALVE_CMD", self.cmd_checker)):
+                stats[name] = {"accepted": ck.accepted, "lost": ck.lost, "rejected": ck.rejected_by_reason()}
+            stats["cycles"] = self.cycles
+            stats["emulator_time_s"] = self.t_s
+            stats["sent"] = self.sent
+            stats["send_errors"] = self.send_errors
+            stats["valve_state"] = self.driver.state.name
+            stats["valve_fault_bits"] = int(self.driver.fault_bits)
+            with open(out_path, "w", encoding="utf-8") as f:
+                json.dump(stats, f, indent=2)
+
+    node.EmulatorNode.run = run
+    return cli.main(argv)
+
+
+def main() -> int:
+    if len(sys.argv) < 4 or sys.argv[3] != "--" or sys.argv[1] not in ("hydrarcd", "hydrarc-emulator"):
+        print(__doc__.split("\n\n")[1], file=sys.stderr)
+        return 2
+    which, out_path, argv = sys.argv[1], sys.argv[2], sys.argv[4:]
+    if which == "hydrarcd":
+        return _run_daemon(out_path, argv)
+    return _run_emulator(out_path, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
