@@ -390,6 +390,7 @@ def analyse(out: Path, result: dict) -> dict:
     figures = {
         "cycles": n, "law_cycles": int(law.sum()), "tracking_cycles": int(tracking.sum()),
         "compute_us_all": _q(compute), "compute_us_law": _q(compute[law]),
+        "core_compute_us_law": _q(d["core_ns"][law]), "send_us_law": _q((compute - d["core_ns"])[law]),
         "cycle_us_law": _q(cycle[law]), "start_late_us": _q(start), "period_dev_us": _q(interval_dev),
         "deadline_misses": misses, "skipped_cycles": int(d["skipped_cycles"]),
         "watchdog_misses": int(d["watchdog_misses"]), "compute_over_150us": over_budget,
@@ -410,6 +411,9 @@ def analyse(out: Path, result: dict) -> dict:
     hdr = f"{'':34s} {'p50':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>8s}   [us]"
     print(hdr)
     print(f"{'compute, law cycles':34s} {_p(compute[law])}   ({law.sum()} cycles)")
+    core = d["core_ns"]
+    print(f"{'  of which ControlCycle.compute':34s} {_p(core[law])}")
+    print(f"{'  of which VALVE_CMD send':34s} {_p((compute - core)[law])}")
     print(f"{'compute, all cycles':34s} {_p(compute)}   ({n} cycles)")
     print(f"{'cycle SYNC->VALVE_CMD, law cycles':34s} {_p(cycle[law])}")
     print(f"{'start lateness vs deadline':34s} {_p(start)}")

@@ -12,7 +12,9 @@ written to ``OUT.npz`` after the run: ``compute_ns`` (samples in -> VALVE_CMD se
 the loop's counters; and a per-cycle trace of the core read after each cycle (outside the timed
 interval, from ``ControlCycle.note_cycle_timing``): supervisor ``state``, ``fresh`` (bit 0
 ENCODER, bit 1 PRESSURE, bit 2 VALVE_STATUS of that cycle), ``law`` (the law ran this cycle),
-``current_a``, ``position_m``, ``error_m``, ``p1_pa``, ``p2_pa``. The CLI does not expose these records yet (its ``--summary-json`` has the
+``current_a``, ``position_m``, ``error_m``, ``p1_pa``, ``p2_pa``; and ``core_ns``, the time of the
+``ControlCycle.compute`` call alone (two clock reads added around it), so that ``compute_ns -
+core_ns`` is the VALVE_CMD send. The CLI does not expose these records yet (its ``--summary-json`` has the
 maxima only); once it does, the benchmark can run ``hydrarcd`` directly.
 
 ``hydrarc-emulator``: the unchanged :func:`hydrarc.emulator.cli.main`; after the node stops, the
@@ -27,13 +29,18 @@ from __future__ import annotations
 
 import json
 import sys
+import time
+
+
+#: duration of the last ControlCycle.compute call [ns] (written by the wrapper, read by the trace)
+core_compute_ns = [0]
 
 
 class _Trace:
     """Per-cycle values of the core, in numpy blocks grown rarely (no per-cycle allocation)."""
 
     _BLOCK = 1 << 16
-    _FIELDS = (("state", "i1"), ("fresh", "i1"), ("law", "i1"), ("current_a", "f8"),
+    _FIELDS = (("state", "i1"), ("fresh", "i1"), ("law", "i1"), ("core_ns", "i8"), ("current_a", "f8"),
                ("position_m", "f8"), ("error_m", "f8"), ("p1_pa", "f8"), ("p2_pa", "f8"))
 
     def __init__(self) -> None:
@@ -56,6 +63,7 @@ class _Trace:
         held = core.held_cycles
         cols["law"][i] = 1 if (core._engaged and fresh & 3 == 3 and held == self._held) else 0
         self._held = held
+        cols["core_ns"][i] = core_compute_ns[0]
         cols["current_a"][i] = core.current_a
         cols["position_m"][i] = core._position_m
         cols["error_m"][i] = core.error_m
@@ -75,7 +83,16 @@ def _run_daemon(out_path: str, argv: list[str]) -> int:
     original_init = loop.DaemonLoop.__init__
     original_run = loop.DaemonLoop.run
     original_note = cycle.ControlCycle.note_cycle_timing
+    original_compute = cycle.ControlCycle.compute
     trace = _Trace()
+    clock = time.monotonic_ns
+    slot = core_compute_ns
+
+    def compute(self, t_s, now_ns):
+        t0 = clock()
+        payload = original_compute(self, t_s, now_ns)
+        slot[0] = clock() - t0
+        return payload
 
     def note(self, cycle_ns, deadline_misses):
         original_note(self, cycle_ns, deadline_misses)
@@ -101,6 +118,7 @@ def _run_daemon(out_path: str, argv: list[str]) -> int:
     loop.DaemonLoop.__init__ = init
     loop.DaemonLoop.run = run
     cycle.ControlCycle.note_cycle_timing = note
+    cycle.ControlCycle.compute = compute
     return cli.main(argv)
 
 

@@ -13,10 +13,16 @@ channel (sender A, receiver B), 8-byte classic frames:
     .venv/bin/python benchmarks/socketcan_recv.py [--frames 20000] [--burst 100]
     .venv/bin/python benchmarks/socketcan_recv.py --udp-multicast   # + udp_multicast, private netns
 
-socketcan needs ``vcan0`` (``modprobe vcan; ip link add vcan0 type vcan; ip link set vcan0 up``);
-this development machine has no SocketCAN, so run it in the VM of ``tests/vcan`` (virtme-ng,
-TCG) -- see ``benchmarks/README.md`` for what TCG does to the figures. ``--udp-multicast``
-re-executes the script in a private network namespace that has only loopback (``netns.py``).
+    .venv/bin/python benchmarks/socketcan_recv.py --vm              # in the vcan VM (TCG), see below
+
+socketcan needs ``vcan0`` (``modprobe vcan; ip link add vcan0 type vcan; ip link set vcan0 up``).
+This development machine has no SocketCAN: ``--vm`` boots the VM of the vcan test stage
+(``scripts/vcan-vm``: virtme-ng, the host's kernel with vcan, TCG, no network), creates vcan0
+there, runs this script inside and prints its output. Under TCG every guest instruction is
+translated, so the guest's figures are the VM's, not a rig's: the script measures the virtual
+interface in the same guest, and the ratio socketcan/virtual is what carries over (see
+``benchmarks/README.md``). ``--udp-multicast`` re-executes the script in a private network
+namespace that has only loopback (``netns.py``).
 """
 
 from __future__ import annotations
@@ -133,6 +139,67 @@ def recv_profile(tx: can.BusABC, rx: can.BusABC, frames: int, burst: int, top: i
     return "\n".join(lines[start:])
 
 
+def socketcan_code_on_unix_socket() -> tuple[can.BusABC, can.BusABC, list]:
+    """Two python-can ``SocketcanBus`` objects whose sockets are the ends of an AF_UNIX datagram
+    socketpair (SO_TIMESTAMPNS on): python-can's real socketcan send and receive code
+    (``send`` -> ``build_can_frame`` -> ``socket.send``; ``recv`` -> ``select`` ->
+    ``capture_message`` -> ``recvmsg`` -> ``dissect_can_frame`` -> ``Message``) at native speed
+    on a host without AF_CAN. Only the kernel side differs (unix dgram instead of CAN_RAW).
+    """
+    from can.interfaces.socketcan import SocketcanBus
+
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+    buses = []
+    for sock in (a, b):
+        sock.setsockopt(socket.SOL_SOCKET, 35, 1)  # SO_TIMESTAMPNS, as python-can sets it on CAN_RAW
+        bus = object.__new__(SocketcanBus)  # no __init__: it would open an AF_CAN socket
+        bus.socket = sock
+        bus.channel = "vcan0"
+        bus.channel_info = "socketcan on AF_UNIX (benchmark)"
+        bus._is_filtered = True
+        bus._filters = None
+        bus._periodic_tasks = []
+        bus._is_shutdown = True  # nothing to shut down but the sockets (closed by the caller)
+        bus._can_protocol = can.CanProtocol.CAN_20
+        buses.append(bus)
+    return buses[0], buses[1], [a, b]
+
+
+def measure_socketcan_on_unix(frames: int, burst: int, profile: bool) -> None:
+    tx, rx, socks = socketcan_code_on_unix_socket()
+    try:  # a unix datagram queue holds net.unix.max_dgram_qlen datagrams (default 10)
+        qlen = int(open("/proc/sys/net/unix/max_dgram_qlen").read())
+    except (OSError, ValueError):
+        qlen = 10
+    burst = max(1, min(burst, qlen - 1))
+    try:
+        ping_us(tx, rx, min(1000, frames))
+        _drain(rx)
+        p_us, p_lost = ping_us(tx, rx, frames)
+        _drain(rx)
+        s_us, r_us, b_lost = burst_us(tx, rx, frames, burst)
+        total_ns = n = 0
+        payload = bytes(16)
+        while n < frames:  # the bare syscall on the same kind of socket, for the split
+            for _ in range(burst):
+                socks[0].send(payload)
+            t0 = time.perf_counter_ns()
+            for _ in range(burst):
+                socks[1].recvmsg(72, socket.CMSG_SPACE(16))
+            total_ns += time.perf_counter_ns() - t0
+            n += burst
+        print(f"{'socketcan code':14s} {'AF_UNIX pair':14s} send+recv {p_us:6.1f} us/frame | send {s_us:6.1f} | "
+              f"recv (queued) {r_us:6.1f} us/frame | lost {p_lost + b_lost} of {2 * frames}", flush=True)
+        print(f"{'':29s} raw socket recvmsg {total_ns / n / 1e3:6.1f} us/frame (AF_UNIX dgram, no python-can)")
+        if profile:
+            _drain(rx)
+            print("--- cProfile of python-can socketcan recv on AF_UNIX, 5000 queued frames (own time first) ---")
+            print(recv_profile(tx, rx, min(frames, 5000), burst))
+    finally:
+        for sk in socks:
+            sk.close()
+
+
 def measure(interface: str, channel: str, frames: int, burst: int, profile: bool) -> None:
     cfg = BusConfig(interface=interface, channel=channel)
     tx, rx = open_bus(cfg), open_bus(cfg)
@@ -161,6 +228,54 @@ def measure(interface: str, channel: str, frames: int, burst: int, profile: bool
         rx.shutdown()
 
 
+def run_in_vm(frames: int, burst: int, timeout_s: float) -> int:
+    """Boot the vcan VM of ``scripts/vcan-vm`` once, run this script in it, print its output."""
+    import importlib.machinery
+    import importlib.util
+    import shlex
+    import tempfile
+    import types
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parent.parent
+    loader = importlib.machinery.SourceFileLoader("vcan_vm", str(repo / "scripts" / "vcan-vm"))
+    spec = importlib.util.spec_from_loader("vcan_vm", loader)
+    vm = importlib.util.module_from_spec(spec)
+    loader.exec_module(vm)
+    try:
+        req = vm.check_vm_requirements(types.SimpleNamespace(python=str(vm.default_python()), kernel=None))
+    except (vm.Skip, vm.Infra) as exc:
+        print(f"socketcan_recv: no VM: {exc}", file=sys.stderr)
+        return 77
+    out = Path(tempfile.mkdtemp(prefix="hydrarc-recv-vm-"))
+    q = shlex.quote
+    python = str(req["python"])
+    script = out / "guest.sh"
+    script.write_text("\n".join([
+        "#!/bin/sh",
+        f"OUT={q(str(out))}",
+        'date +%s.%N > "$OUT/guest-started"',
+        'exec > "$OUT/guest.log" 2>&1',
+        "modprobe vcan && ip link add dev vcan0 type vcan && ip link set vcan0 up || { echo 3 > \"$OUT/guest-rc\"; exit 3; }",
+        f"export PATH={q(str(Path(python).parent))}:/usr/sbin:/usr/bin:/sbin:/bin PYTHONDONTWRITEBYTECODE=1",
+        f"cd {q(str(repo))}",
+        'date +%s.%N > "$OUT/guest-pytest-started"',
+        f"{q(python)} benchmarks/socketcan_recv.py --frames {frames} --burst {burst} > \"$OUT/bench.txt\" 2>&1",
+        'echo $? > "$OUT/guest-rc"',
+        'date +%s.%N > "$OUT/guest-pytest-done"',
+        "",
+    ]))
+    timings = vm.boot_vm(req, out, script, None, timeout_s, False)
+    bench = out / "bench.txt"
+    if bench.exists():
+        print(bench.read_text().rstrip())
+    rc_file = out / "guest-rc"
+    rc = int(rc_file.read_text().strip()) if rc_file.exists() else 3
+    print(f"# VM: {req['kernel']}, TCG, boot {timings.get('boot_s')} s, benchmark {timings.get('guest_pytest_s')} s, "
+          f"guest exit {rc}; logs in {out}")
+    return rc
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=20000, help="frames per measurement")
@@ -168,7 +283,11 @@ def main() -> None:
     ap.add_argument("--udp-multicast", action="store_true",
                     help="also measure udp_multicast (re-executes in a private netns with only lo)")
     ap.add_argument("--no-profile", action="store_true", help="skip the cProfile breakdowns")
+    ap.add_argument("--vm", action="store_true", help="run in the vcan VM of scripts/vcan-vm (TCG)")
+    ap.add_argument("--vm-timeout", type=float, default=900.0, help="VM wall-clock limit [s]")
     args = ap.parse_args()
+    if args.vm:
+        sys.exit(run_in_vm(args.frames, args.burst, args.vm_timeout))
     if args.udp_multicast:
         enter_private_netns()
     print(f"# {time.strftime('%Y-%m-%d %H:%M')} {platform.node()} {platform.machine()} "
@@ -179,7 +298,9 @@ def main() -> None:
     if vcan0_available():
         measure("socketcan", "vcan0", args.frames, args.burst, profile)
     else:
-        print("socketcan      vcan0          not available here (no vcan0 / no AF_CAN): skipped")
+        print("socketcan      vcan0          not available here (no vcan0 / no AF_CAN): python-can's "
+              "socketcan code on an AF_UNIX socketpair instead")
+        measure_socketcan_on_unix(args.frames, args.burst, profile)
     if args.udp_multicast and os.environ.get(MARK_ENV) == "1":
         measure("udp_multicast", default_group(), args.frames, min(args.burst, 150), profile)
     times = os.times()
