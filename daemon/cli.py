@@ -14,6 +14,12 @@ loop (:mod:`hydrarc.daemon.loop`).
 
 Exit status: 0 after ``--duration`` or SIGTERM/SIGINT (the fail-safe command sent first), 2 on a
 bad config / command line / DBC, 1 when the bus cannot be opened or the loop fails.
+
+Run as the ``hydrarcd`` program (``argv`` None), the process ends with ``os._exit`` once the
+fail-safe command is sent, the bus is shut down, the summary written and the log flushed: the
+interpreter's own finalisation (tearing down numpy, cantools' database, ...) costs about 90 ms
+on this machine, which would break the 100 ms from SIGTERM to exit. Called with an ``argv``
+list (tests), :func:`main` returns the status normally.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import signal
 import sys
 from pathlib import Path
@@ -79,7 +86,17 @@ def _write_summary(path: str, summary: dict) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit status."""
+    """Entry point; returns the exit status (see the module docstring for ``argv`` None)."""
+    rc = _main(argv)
+    if argv is None and rc != 2:
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
+
+
+def _main(argv: Sequence[str] | None) -> int:
     from hydrarc.daemon.config import Overrides, load_daemon_config, resolve_dbc_path
     from hydrarc.daemon.cycle import ControlCycle
     from hydrarc.dbc.contract import ContractError, load_contract

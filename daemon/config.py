@@ -87,6 +87,12 @@ class ControllerSection:
     keep_theta_hat: bool = spec(
         False, doc="keep theta_hat when tracking is re-enabled (only if the load did not change, spec §12)")
 
+    def __post_init__(self) -> None:
+        lim = self.params.current_limit_a
+        if lim > 0.32767:
+            raise ValueError(f"params.current_limit_a: must be <= 0.32767 A, the range of "
+                             f"VALVE_CMD_Current (got {lim:g})")
+
 
 @dataclass(frozen=True)
 class TrajectorySection:
@@ -153,10 +159,6 @@ class DaemonConfig:
                 velocity=dataclasses.replace(sensors.velocity, period_s=period),
                 spool=dataclasses.replace(sensors.spool, period_s=period))
             object.__setattr__(self, "sensors", sensors)
-        lim = self.controller.params.current_limit_a
-        if lim > 0.32767:
-            raise ValueError(f"controller.params.current_limit_a: must be <= 0.32767 A, the range of "
-                             f"VALVE_CMD_Current (got {lim:g})")
 
 
 @dataclass(frozen=True)

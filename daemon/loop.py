@@ -350,12 +350,7 @@ def run_with_emulator(daemon_cfg, emulator_cfg, *, channel: str | None = None, c
     daemon_bus = open_bus(dcfg.bus, can_filters=[{"can_id": fid, "can_mask": 0x7FF, "extended": False}
                                                  for fid in sorted(core.checkers)])
     emulator_bus = open_bus(ecfg.bus, can_filters=receive_filters(contract))
-    recorder = None
-    writer = None
-    if log_path is not None:
-        recorder = open_bus(dataclasses.replace(dcfg.bus))
-        writer = can.CanutilsLogWriter(log_path, channel="vcan0")
-        listener_notifier = can.Notifier(recorder, [writer], timeout=0.05)
+    recorder = _Recorder(open_bus(dataclasses.replace(dcfg.bus)), log_path) if log_path is not None else None
     node = EmulatorNode(ecfg, emulator_bus, contract)
     stop_emulator = threading.Event()
     thread = threading.Thread(target=node.run, args=(stop_emulator.is_set,), name="emulator", daemon=True)
@@ -370,17 +365,38 @@ def run_with_emulator(daemon_cfg, emulator_cfg, *, channel: str | None = None, c
         stop_emulator.set()
         thread.join(timeout=5.0)
         if recorder is not None:
-            listener_notifier.stop()  # joins the listener thread; then the frames it had not read
-            while True:
-                msg = recorder.recv(0.0)
-                if msg is None:
-                    break
-                writer.on_message_received(msg)
-            writer.stop()
-            recorder.shutdown()
+            recorder.stop()
         daemon_bus.shutdown()
         emulator_bus.shutdown()
     return core, loop, node, result
 
 
 _channel_ids = itertools.count()
+
+
+class _Recorder:
+    """Every frame on ``bus`` into a ``candump -L`` file, from a thread (like ``candump -L``)."""
+
+    def __init__(self, bus: can.BusABC, path: str) -> None:
+        import threading
+
+        self.bus = bus
+        self.writer = can.CanutilsLogWriter(path, channel="vcan0")
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self.bus.recv(0.02)
+            if msg is not None:
+                self.writer.on_message_received(msg)
+
+    def stop(self) -> None:
+        """Take the frames still queued, close the file and the bus."""
+        self._stop.set()
+        self._thread.join()
+        while (msg := self.bus.recv(0.0)) is not None:
+            self.writer.on_message_received(msg)
+        self.writer.stop()
+        self.bus.shutdown()
