@@ -58,7 +58,7 @@ from hydrarc.dbc.contract import (
 )
 from hydrarc.dbc.e2e import FrameChecker, next_counter
 
-__all__ = ["ControlCycle", "TRAJECTORY_IDS", "CONTROLLER_IDS", "FINAL_WINDOW_S"]
+__all__ = ["ControlCycle", "TRAJECTORY_IDS", "CONTROLLER_IDS", "FINAL_WINDOW_S", "P2P_LIMIT_MARGIN_M"]
 
 #: trajectory name (config, CLI) <-> TrajectoryId (DBC)
 TRAJECTORY_IDS: dict[str, TrajectoryId] = {
@@ -73,6 +73,9 @@ CONTROLLER_IDS: dict[str, ControllerId] = {
 
 #: ``final_max_abs_error_m`` of the summary: the last second of tracking
 FINAL_WINDOW_S = 1.0
+
+#: a configured point-to-point move ends at least this far inside the soft limits [m]
+P2P_LIMIT_MARGIN_M = 0.005
 
 _NODE_STATE = {
     DaemonState.INIT: NodeState.INIT, DaemonState.WAIT_SENSORS: NodeState.INIT,
@@ -525,10 +528,24 @@ class ControlCycle:
             if self._target_set:
                 hold.move_to(self.supervisor.target_m, t_s)
             return hold
-        if trajectory == TrajectoryId.POINT_TO_POINT and self._target_set:
+        if trajectory == TrajectoryId.POINT_TO_POINT:
             q = p.point_to_point
-            return PointToPoint(start_m, self.supervisor.target_m - start_m, q.vmax_mps, q.amax_mps2, t_s)
+            end_m = self.supervisor.target_m if self._target_set else self._p2p_end(start_m, q.distance_m)
+            return PointToPoint(start_m, end_m - start_m, q.vmax_mps, q.amax_mps2, t_s)
         return make_desired(_TRAJECTORY_NAMES[trajectory], p, start_m=start_m, t0_s=t_s)
+
+    def _p2p_end(self, start_m: float, distance_m: float) -> float:
+        """End of the configured move without an operator target: ``distance_m`` from where the
+        axis is, the other way if that leaves the soft limits, else as far as they allow
+        (``P2P_LIMIT_MARGIN_M`` inside them). The paper's 0.3 m move does not fit from mid-stroke
+        into +-0.17 m; the operator's TARGET (or a start near one end) gives the full move."""
+        lo = self.cfg.supervisor.position_min_m + P2P_LIMIT_MARGIN_M
+        hi = self.cfg.supervisor.position_max_m - P2P_LIMIT_MARGIN_M
+        for end in (start_m + distance_m, start_m - distance_m):
+            if lo <= end <= hi:
+                return end
+        end = start_m + distance_m
+        return hi if end > hi else lo
 
     def _engage(self, t_s: float, position_m: float, velocity_mps: float, load_pressure_pa: float,
                 spool_m: float) -> None:

@@ -302,3 +302,37 @@ def test_velocity_source_estimator_ignores_the_encoder_velocity():
 
 def test_config_defaults_equal_the_shipped_file():
     assert load_daemon_config("config/daemon.yaml") == DaemonConfig()
+
+
+def test_switching_the_trajectory_while_tracking_keeps_the_reference_continuous():
+    core, rig = make_core(), Rig()
+    desired = []
+    for k in range(400):
+        frames = None
+        if k == 200:
+            frames = [rig.encoder(), rig.pressure(), rig.status(),
+                      rig.operator(OperatorCommand.TRAJECTORY, trajectory=int(TrajectoryId.HOLD))]
+        run_cycle(core, rig, k, frames)
+        desired.append(core.desired_m)
+    assert core.supervisor.trajectory == TrajectoryId.HOLD and core.supervisor.state == DaemonState.TRACKING
+    steps = [abs(b - a) for a, b in zip(desired[150:399], desired[151:400])]
+    # the sine moves up to 0.0785 m/s (79 um per cycle); a jump to the hold position would be mm
+    assert max(steps) < 1e-4
+    assert abs(desired[-1] - desired[-2]) < 1e-6     # settled: holding
+
+
+def test_configured_point_to_point_stays_inside_the_soft_limits():
+    cfg = load_daemon_config("config/daemon.yaml")
+    cfg = dataclasses.replace(cfg, trajectory=dataclasses.replace(cfg.trajectory, name="point-to-point"),
+                              supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True))
+    core, rig = ControlCycle(cfg, CONTRACT), Rig()
+    for k in range(30):
+        run_cycle(core, rig, k)
+    motion = core._motion
+    assert motion.start_m == 0.0 and motion.end_m == pytest.approx(0.165)  # 0.3 m does not fit from 0
+    rig.position_m = -0.15
+    core2, rig2 = ControlCycle(cfg, CONTRACT), Rig()
+    rig2.position_m = -0.15
+    for k in range(30):
+        run_cycle(core2, rig2, k)
+    assert core2._motion.end_m == pytest.approx(0.15)                      # the paper's 0.3 m move
