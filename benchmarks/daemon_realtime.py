@@ -20,17 +20,19 @@ Bus
     receives its own frames (multicast loop); both are counted, not hidden.
 
 Placement (``--placement``, with SCHED_FIFO unless ``--no-rt``)
-    ``same-cpu`` (default): daemon (FIFO 80, the daemon's own ``realtime:`` config: priority,
-    affinity, mlockall, gc freeze) and emulator (``chrt -f 70``) share the last CPU; the other
-    CPU is left to the rest of the machine. ``split``: emulator on CPU 0. ``free``: no pinning.
-    Why same-cpu is the default on this VM: a wake-up across vCPUs costs ~0.2-0.3 ms here
-    (idle vCPU exits), more than the emulator's whole response; see ``benchmarks/README.md``.
+    ``split`` (default): daemon on the last CPU (FIFO 80, from the daemon's own ``realtime:``
+    config: priority, affinity, mlockall, gc freeze), emulator on CPU 0 (``chrt -f 70``).
+    ``same-cpu``: both on the last CPU -- shorter wake-ups (a wake-up across vCPUs costs
+    ~0.1-0.3 ms on this VM) but daemon + emulator approach the kernel's RT limit of 95 % of a
+    CPU (``sched_rt_runtime_us``), and RT throttling then stalls both for tens of ms.
+    ``free``: no pinning.
 
-Operator (``--no-recover`` to switch off)
-    The benchmark listens to TELEM_STATUS; when the daemon is in SAFE it sends OPERATOR_CMD
-    RESET (the ``hydrarcctl reset`` frame) every 0.2 s until it is accepted, so that a SAFE
-    episode does not turn the rest of the run into a measurement of the idle path. Every SAFE
-    episode is reported with its fault code.
+Watcher (``--watch``; off by default on udp_multicast, where every listening socket adds a
+delivery and a cross-CPU wake-up to each of the daemon's sends)
+    A bus node in this process: a bus timeline from kernel receive timestamps (SYNC -> ENCODER,
+    PRESSURE, VALVE_STATUS, VALVE_CMD) and an operator that sends OPERATOR_CMD RESET (the
+    ``hydrarcctl reset`` frame) every 0.2 s while the daemon is in SAFE (``--no-recover``: not).
+    SAFE episodes and their fault codes are always reported, from the daemon's own trace.
 
 Figures (per control cycle; ``law`` = cycles in which ARC(d) ran, TRACKING with samples)
     compute   samples in -> VALVE_CMD sent (the daemon's ``DaemonLoop`` clock points)
@@ -110,7 +112,7 @@ def write_configs(out: Path, interface: str, channel: str, args, daemon_cpu: int
         d["realtime"] = {}
     e = load_yaml(REPO / "config" / "emulator.yaml") or {}
     e["bus"] = dict(e.get("bus") or {}, interface=interface, channel=channel)
-    e.setdefault("timing", {})["mode"] = "realtime"
+    e.setdefault("timing", {})["mode"] = args.emulator_timing
     e["dbc"] = None
     dpath, epath = out / "daemon.yaml", out / "emulator.yaml"
     dpath.write_text(yaml.safe_dump(d, sort_keys=False))
@@ -301,8 +303,9 @@ def run(args, interface: str, channel: str, out: Path) -> dict:
                                   "--config", str(dcfg), "--duration", f"{args.duration:g}",
                                   "--summary-json", str(out / "summary.json")]
     (out / "commands.txt").write_text(" ".join(emu_cmd) + "\n" + " ".join(daemon_cmd) + "\n")
-    watcher = Watcher(interface, channel, recover=not args.no_recover,
-                      max_frames=int((args.duration + 30) / PERIOD_S * 4.5))
+    watcher = None if not args.watch else Watcher(interface, channel, recover=not args.no_recover,
+                                                 max_frames=int((args.duration + 30) / PERIOD_S * 4.5))
+    t_emu0 = time.monotonic()
     emu = subprocess.Popen(emu_cmd, cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                            stderr=subprocess.PIPE, text=True)
     emu_reader = Reader(emu.stderr, out / "emulator.log", "timing, period")
@@ -312,7 +315,8 @@ def run(args, interface: str, channel: str, out: Path) -> dict:
         if not emu_reader.seen.wait(60):
             raise RuntimeError(f"the emulator did not start (see {out / 'emulator.log'})")
         time.sleep(0.5)
-        watcher.start()
+        if watcher is not None:
+            watcher.start()
         t_start = time.monotonic()
         daemon = subprocess.Popen(daemon_cmd, cwd=REPO, env=env, stdin=subprocess.DEVNULL,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -329,13 +333,29 @@ def run(args, interface: str, channel: str, out: Path) -> dict:
         result["daemon_involuntary_switches"] = rusage.ru_nivcsw
         d_reader.join(timeout=5)
     finally:
-        watcher.close()
+        if watcher is not None:
+            watcher.close()
+        t_emu = time.monotonic() - t_emu0
+        emu_rusage = None
+        if emu.poll() is None:
+            emu.send_signal(signal.SIGTERM)
+            try:
+                _, status, emu_rusage = os.wait4(_wait_with_timeout(emu, 10), 0)
+                emu.returncode = os.waitstatus_to_exitcode(status)
+            except ChildProcessError:
+                pass
         _stop(emu)
         emu_reader.join(timeout=5)
     result["emulator_exit"] = emu.returncode
-    result["operator"] = {"episodes": watcher.episodes, "resets_sent": watcher.resets_sent,
-                          "status_frames": watcher.status_frames}
-    result["timeline"] = watcher.timeline()
+    if emu_rusage is not None:
+        result["emulator_cpu_share"] = (emu_rusage.ru_utime + emu_rusage.ru_stime) / max(1e-9, t_emu)
+    if watcher is not None:
+        result["operator"] = {"episodes": watcher.episodes, "resets_sent": watcher.resets_sent,
+                              "status_frames": watcher.status_frames}
+        result["timeline"] = watcher.timeline()
+    else:
+        result["operator"] = {"episodes": None, "resets_sent": 0, "status_frames": 0}
+        result["timeline"] = None
     return result
 
 
@@ -402,7 +422,7 @@ def analyse(out: Path, result: dict) -> dict:
                         "held_cycles": summary.get("held_cycles")},
         "emulator_side": {"SYNC": emu["SYNC"], "VALVE_CMD": emu["VALVE_CMD"], "cycles": emu["cycles"],
                           "valve_state_at_end": emu["valve_state"], "send_errors": emu["send_errors"]},
-        "safe_episodes": result["operator"]["episodes"], "resets_sent": result["operator"]["resets_sent"],
+        "resets_sent": result["operator"]["resets_sent"],
         "max_abs_error_m": summary.get("max_abs_error_m"), "rms_error_m": summary.get("rms_error_m"),
         "final_state": summary.get("state"), "final_fault": summary.get("fault"),
         "daemon_cpu_share": result["daemon_cpu_s"] / max(1e-9, result["daemon_wall_s"]),
@@ -419,11 +439,12 @@ def analyse(out: Path, result: dict) -> dict:
     print(f"{'start lateness vs deadline':34s} {_p(start)}")
     print(f"{'period jitter |dT - 1 ms|':34s} {_p(interval_dev)}")
     tl = result["timeline"]
-    for name, col in tl["delays_us"].items():
-        seen = col[~np.isnan(col)]
-        print(f"{'bus: SYNC -> ' + name:34s} {_p(seen, 1.0)}   ({len(seen)} of {len(col)} SYNCs)")
-    figures["bus_timeline_us"] = {name: _q(col[~np.isnan(col)] * 1e3) for name, col in tl["delays_us"].items()}
-    figures["watcher_lost"] = tl["watcher_lost"]
+    if tl is not None:
+        for name, col in tl["delays_us"].items():
+            seen = col[~np.isnan(col)]
+            print(f"{'bus: SYNC -> ' + name:34s} {_p(seen, 1.0)}   ({len(seen)} of {len(col)} SYNCs)")
+        figures["bus_timeline_us"] = {name: _q(col[~np.isnan(col)] * 1e3) for name, col in tl["delays_us"].items()}
+        figures["watcher_lost"] = tl["watcher_lost"]
     print(f"deadline misses {misses} of {n} cycles ({int(d['skipped_cycles'])} skipped slots), "
           f"loop watchdog misses {int(d['watchdog_misses'])}; compute > 150 us in {over_budget} cycles "
           f"({100 * over_budget / max(1, n):.2f} %)")
@@ -437,17 +458,29 @@ def analyse(out: Path, result: dict) -> dict:
     print(f"frames lost, emulator side: SYNC lost {es['SYNC']['lost']} rejected {es['SYNC']['rejected'] or {}}, "
           f"VALVE_CMD lost {es['VALVE_CMD']['lost']} rejected {es['VALVE_CMD']['rejected'] or {}}; "
           f"SYNCs answered {es['cycles']} of {n}")
-    eps = figures["safe_episodes"]
-    real_eps = [e for e in eps if e["fault"] != "SHUTDOWN"]
-    print(f"SAFE episodes {len(real_eps)}: " + (", ".join(
-        f"{e['fault']} at {e['t_s']:.2f} s" + (f" (reset after {e['left_s'] - e['t_s']:.2f} s)" if e['left_s'] else "")
-        for e in real_eps[:8]) or "none") + ("" if len(real_eps) <= 8 else ", ..."))
+    # SAFE episodes from the daemon's own per-cycle trace (state, fault)
+    from hydrarc.dbc.contract import FaultCode
+
+    safe = state == DaemonState.SAFE
+    entries = np.flatnonzero(safe & ~np.concatenate(([False], safe[:-1])))
+    episodes = []
+    for i in entries:
+        j = i + int(np.argmax(~safe[i:])) if (~safe[i:]).any() else n
+        episodes.append({"t_s": round(float(i * PERIOD_S), 3), "fault": FaultCode(int(d["fault"][i])).name,
+                         "cycles": int(j - i), "left": bool(j < n)})
+    figures["safe_episodes"] = episodes
+    print(f"SAFE episodes {len(episodes)}" + (": " if episodes else "") + ", ".join(
+        f"{e['fault']} at {e['t_s']:.2f} s for {e['cycles'] * PERIOD_S:.2f} s" + ("" if e["left"] else " (to the end)")
+        for e in episodes[:8]) + (", ..." if len(episodes) > 8 else "")
+        + (f"; operator RESETs sent {result['operator']['resets_sent']}" if tl is not None else ""))
     print(f"tracking (TRACKING {tracking.sum()} of {n} cycles): max |e| {_um(summary.get('max_abs_error_m'))}, "
           f"rms {_um(summary.get('rms_error_m'))}; final state {summary.get('state')} ({summary.get('fault')})")
+    emu_share = result.get("emulator_cpu_share")
+    print(f"emulator CPU {100 * emu_share:.0f} % of wall time" if emu_share is not None else "emulator CPU n/a")
     print(f"daemon CPU {100 * figures['daemon_cpu_share']:.0f} % of wall time (includes the pre-deadline spin), "
           f"{result['daemon_involuntary_switches']} involuntary context switches; lost frames total "
-          f"daemon side {lost_d}, emulator side {es['SYNC']['lost'] + es['VALVE_CMD']['lost']}, "
-          f"the benchmark's own socket {sum(tl['watcher_lost'].values())} (timeline only)")
+          f"daemon side {lost_d}, emulator side {es['SYNC']['lost'] + es['VALVE_CMD']['lost']}"
+          + ("" if tl is None else f", the benchmark's own socket {sum(tl['watcher_lost'].values())} (timeline only)"))
     return figures
 
 
@@ -479,9 +512,15 @@ def main() -> int:
     ap.add_argument("--placement", choices=("same-cpu", "split", "free"), default="same-cpu")
     ap.add_argument("--no-rt", action="store_true", help="SCHED_OTHER for both (the service without realtime:)")
     ap.add_argument("--no-recover", action="store_true", help="leave SAFE alone (no operator RESET)")
+    ap.add_argument("--watch", action="store_true",
+                    help="a bus node of the benchmark's own: bus timeline and operator RESET in SAFE; on "
+                         "udp_multicast every listener adds a delivery and a wake-up to each send of the daemon")
     ap.add_argument("--controller", choices=("arcd", "arcs", "drc", "baseline"), default="arcd")
     ap.add_argument("--trajectory", choices=("sine", "fast-sine", "point-to-point", "hold"), default="sine")
     ap.add_argument("--velocity-source", choices=("encoder", "estimator"), default="encoder")
+    ap.add_argument("--emulator-timing", choices=("realtime", "lockstep"), default="realtime",
+                    help="lockstep: the plant advances one period per SYNC and applies VALVE_CMD before the "
+                         "next one, so transport latency cannot destabilise the loop (the daemon stays realtime)")
     ap.add_argument("--sample-window-s", type=float, default=None, help="override loop.sample_window_s")
     ap.add_argument("--skip-controller-step", action="store_true")
     ap.add_argument("--out", help="folder for configs, logs, records (default: a new temp folder)")
@@ -501,7 +540,7 @@ def main() -> int:
     print(f"# {time.strftime('%Y-%m-%d %H:%M')} {platform.node()}, {os.cpu_count()} CPUs, kernel "
           f"{platform.release()}, Python {platform.python_version()}; load {load0[0]:.2f} {load0[1]:.2f}")
     print(f"# bus {where}; {args.controller}, {args.trajectory}, velocity from {args.velocity_source}; "
-          f"{args.duration:g} s at 1 kHz; placement {args.placement}, "
+          f"{args.duration:g} s at 1 kHz, emulator {args.emulator_timing}; placement {args.placement}, "
           f"{'SCHED_OTHER' if args.no_rt else f'SCHED_FIFO daemon {DAEMON_FIFO} / emulator {EMULATOR_FIFO}'}; "
           f"operator reset {'off' if args.no_recover else 'on'}; records in {out}", flush=True)
     try:
@@ -516,7 +555,8 @@ def main() -> int:
     load1 = os.getloadavg()
     figures = analyse(out, result)
     figures.update(load_before=load0, load_after=load1, interface=interface, channel=channel,
-                   placement=args.placement, rt=not args.no_rt, duration_s=args.duration)
+                   placement=args.placement, rt=not args.no_rt, duration_s=args.duration,
+                   emulator_timing=args.emulator_timing, emulator_cpu_share=result.get("emulator_cpu_share"))
     print(f"# load after {load1[0]:.2f} {load1[1]:.2f} (other jobs share these 2 CPUs)")
     if not args.skip_controller_step:
         print("controller step alone (benchmarks/controller_step.py):")

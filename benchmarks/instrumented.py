@@ -10,7 +10,7 @@ timing records switched on (``DaemonLoop(record_timing=True)``, the daemon's ben
 written to ``OUT.npz`` after the run: ``compute_ns`` (samples in -> VALVE_CMD sent), ``cycle_ns``
 (SYNC sent -> VALVE_CMD sent), ``jitter_ns`` (SYNC sent - deadline), one entry per cycle, plus
 the loop's counters; and a per-cycle trace of the core read after each cycle (outside the timed
-interval, from ``ControlCycle.note_cycle_timing``): supervisor ``state``, ``fresh`` (bit 0
+interval, from ``ControlCycle.note_cycle_timing``): supervisor ``state`` and ``fault``, ``fresh`` (bit 0
 ENCODER, bit 1 PRESSURE, bit 2 VALVE_STATUS of that cycle), ``law`` (the law ran this cycle),
 ``current_a``, ``position_m``, ``error_m``, ``p1_pa``, ``p2_pa``; and ``core_ns``, the time of the
 ``ControlCycle.compute`` call alone (two clock reads added around it), so that ``compute_ns -
@@ -40,7 +40,7 @@ class _Trace:
     """Per-cycle values of the core, in numpy blocks grown rarely (no per-cycle allocation)."""
 
     _BLOCK = 1 << 16
-    _FIELDS = (("state", "i1"), ("fresh", "i1"), ("law", "i1"), ("core_ns", "i8"), ("current_a", "f8"),
+    _FIELDS = (("state", "i1"), ("fault", "i1"), ("fresh", "i1"), ("law", "i1"), ("core_ns", "i8"), ("current_a", "f8"),
                ("position_m", "f8"), ("error_m", "f8"), ("p1_pa", "f8"), ("p2_pa", "f8"))
 
     def __init__(self) -> None:
@@ -58,6 +58,7 @@ class _Trace:
             for name in cols:
                 cols[name] = self._np.concatenate([cols[name], self._np.zeros_like(cols[name][:self._BLOCK])])
         cols["state"][i] = int(core.supervisor.state)
+        cols["fault"][i] = int(core.supervisor.fault)
         fresh = (1 if core._enc_fresh else 0) | (2 if core._pres_fresh else 0) | (4 if core._vs_fresh else 0)
         cols["fresh"][i] = fresh
         held = core.held_cycles
