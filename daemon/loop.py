@@ -49,6 +49,8 @@ _log = logging.getLogger("hydrarcd")
 
 #: longest single blocking wait [s]: bounds the reaction time to a stop request (SIGTERM)
 _MAX_WAIT_S = 0.01
+#: most frames taken by one non-blocking drain (a cycle carries ~6)
+_MAX_DRAIN = 64
 
 
 @dataclass
@@ -143,7 +145,7 @@ class DaemonLoop:
         msg.data[:] = payload
         try:
             self.bus.send(msg)
-        except can.CanError as exc:  # a full TX queue or a bus-off must not kill the loop
+        except (can.CanError, OSError) as exc:  # a full TX queue or a bus-off must not kill the loop
             self.send_errors += 1
             self.last_send_error = str(exc)
 
@@ -170,9 +172,10 @@ class DaemonLoop:
                 self._feed(msg)
 
     def _drain(self) -> None:
-        """Feed every frame already queued, without blocking."""
+        """Feed the frames already queued, without blocking (at most ``_MAX_DRAIN`` of them, so
+        that a flooded bus cannot hold the loop here)."""
         recv = self.bus.recv
-        while True:
+        for _ in range(_MAX_DRAIN):
             msg = recv(0.0)
             if msg is None:
                 return

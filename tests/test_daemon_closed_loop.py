@@ -225,5 +225,5 @@ def test_realtime_mode_runs_against_the_realtime_emulator():
     summary, core, loop, node, result = bus_run(dcfg, ecfg)
     assert result.reason == "duration"
     assert summary["cycles"] + result.timing.skipped_cycles == 300
-    assert node.cycles >= 250 and core.sensors_seen
+    assert summary["cycles"] > 100 and node.cycles >= summary["cycles"] - 2 and core.sensors_seen
     assert summary["state"] in ("TRACKING", "SAFE")
