@@ -542,7 +542,8 @@ def main() -> int:
     print(f"# bus {where}; {args.controller}, {args.trajectory}, velocity from {args.velocity_source}; "
           f"{args.duration:g} s at 1 kHz, emulator {args.emulator_timing}; placement {args.placement}, "
           f"{'SCHED_OTHER' if args.no_rt else f'SCHED_FIFO daemon {DAEMON_FIFO} / emulator {EMULATOR_FIFO}'}; "
-          f"operator reset {'off' if args.no_recover else 'on'}; records in {out}", flush=True)
+          f"watcher {'off' if not args.watch else 'on, operator reset ' + ('off' if args.no_recover else 'on')}; "
+          f"records in {out}", flush=True)
     try:
         result = run(args, interface, channel, out)
     except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
