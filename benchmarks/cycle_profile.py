@@ -34,14 +34,12 @@ import io
 import os
 import platform
 import pstats
-import sys
 import time
 
 import can
 import numpy as np
 
 from hydrarc.config import from_mapping, load_yaml
-from hydrarc.daemon import cycle as cycle_mod
 from hydrarc.daemon.config import DaemonConfig
 from hydrarc.daemon.cycle import ControlCycle
 from hydrarc.daemon.loop import run_with_emulator

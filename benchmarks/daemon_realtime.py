@@ -455,9 +455,12 @@ def analyse(out: Path, result: dict) -> dict:
           f"without PRESSURE {missing_prs}, status cycles without VALVE_STATUS {missing_vs}; "
           f"held (law skipped) {ds['held_cycles']}")
     es = figures["emulator_side"]
+    unanswered = n - es["cycles"]
+    figures["syncs_unanswered"] = unanswered
     print(f"frames lost, emulator side: SYNC lost {es['SYNC']['lost']} rejected {es['SYNC']['rejected'] or {}}, "
-          f"VALVE_CMD lost {es['VALVE_CMD']['lost']} rejected {es['VALVE_CMD']['rejected'] or {}}; "
-          f"SYNCs answered {es['cycles']} of {n}")
+          f"VALVE_CMD lost {es['VALVE_CMD']['lost']} rejected {es['VALVE_CMD']['rejected'] or {}} (alive-counter "
+          f"gaps: an outage of a multiple of 15 frames is invisible to them); SYNCs never answered "
+          f"{unanswered} of {n}")
     # SAFE episodes from the daemon's own per-cycle trace (state, fault)
     from hydrarc.dbc.contract import FaultCode
 
