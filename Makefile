@@ -31,8 +31,13 @@ vcan-test: $(STAMP) vm-deps
 vm-deps: $(STAMP)
 	./scripts/install-vm-deps
 
+# Benchmarks print figures (never pass/fail); benchmarks/README.md lists them and what was measured.
 bench: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,plot,bench]'
+	$(PY) benchmarks/controller_step.py
 	$(PY) benchmarks/emulator_rtf.py
+	$(PY) benchmarks/cycle_profile.py
+	$(PY) benchmarks/daemon_realtime.py --duration 60
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info
