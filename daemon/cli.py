@@ -5,9 +5,11 @@
     hydrarcd --config config/daemon.yaml [--interface I] [--channel C]
              [--controller arcd|arcs|drc|baseline] [--trajectory sine|fast-sine|point-to-point|hold]
              [--timing realtime|lockstep] [--duration S] [--summary-json PATH]
+             [--timing-json PATH]
 
 Start-up order: command line, config (every key validated), DBC (loaded once), controller,
-estimators and supervisor (built in the core) -- all *before* the bus is opened, so a bad
+estimators and supervisor (built in the core), the core's warm-up (the whole cycle run on a
+throw-away copy, so the first tracking cycles are not slower) -- all *before* the bus is opened, so a bad
 config or command line prints one line on stderr naming the key and the problem, exits 2 and
 sends nothing. Then: logging (journald-aware), bus, signals, optional real-time settings, the
 loop (:mod:`hydrarc.daemon.loop`).
@@ -75,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_seconds, metavar="S",
                    help="run S seconds of control time, command the fail-safe, exit 0")
     p.add_argument("--summary-json", metavar="PATH", help="write the run summary (JSON) here at the end")
+    p.add_argument("--timing-json", metavar="PATH",
+                   help="write the loop's timing figures (JSON) here at the end: p50/p99/p99.9/max of "
+                        "compute, cycle, start lateness, period jitter; deadline misses, skipped slots")
     return p
 
 
@@ -108,8 +113,10 @@ def _main(argv: Sequence[str] | None) -> int:
             trajectory=args.trajectory, timing=args.timing, duration_s=args.duration))
         contract = load_contract(resolve_dbc_path(cfg, args.config))
         core = ControlCycle(cfg, contract)
-        if args.summary_json is not None and not Path(args.summary_json).parent.is_dir():
-            raise ConfigError(f"--summary-json: folder does not exist: {Path(args.summary_json).parent}")
+        for option, path in (("--summary-json", args.summary_json), ("--timing-json", args.timing_json)):
+            if path is not None and not Path(path).parent.is_dir():
+                raise ConfigError(f"{option}: folder does not exist: {Path(path).parent}")
+        core.warm_up()  # first law calls, engagement: here, not in the first tracking cycles
     except (_CommandLineError, ConfigError, ContractError) as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
@@ -162,24 +169,21 @@ def _main(argv: Sequence[str] | None) -> int:
                     restore_gc(applied)
             summary = core.summary()
             summary["deadline_misses"] = result.timing.deadline_misses
-            summary["timing"] = {
-                "mode": lp.timing, "skipped_cycles": result.timing.skipped_cycles,
-                "watchdog_misses": result.timing.watchdog_misses,
-                "max_cycle_s": result.timing.max_cycle_ns * 1e-9,
-                "max_compute_s": result.timing.max_compute_ns * 1e-9,
-                "max_jitter_s": result.timing.max_jitter_ns * 1e-9,
-            }
+            timing = loop.timing_report()
+            summary["timing"] = timing
             summary["stop_reason"] = result.reason
             summary["send_errors"] = loop.send_errors
             summary["sd_notify"] = {"sent": notifier.sent, "errors": notifier.send_errors}
             log.info("stopped (%s) after %d cycles: %s; max |e| %s m, rms %s m, deadline misses %d",
                      result.reason, result.cycles, summary["state"], _fmt(summary["max_abs_error_m"]),
                      _fmt(summary["rms_error_m"]), result.timing.deadline_misses)
-            if args.summary_json is not None:
+            for path, content in ((args.summary_json, summary), (args.timing_json, timing)):
+                if path is None:
+                    continue
                 try:
-                    _write_summary(args.summary_json, summary)
+                    _write_summary(path, content)
                 except OSError as exc:
-                    log.error("cannot write the summary %s: %s", args.summary_json, exc.strerror)
+                    log.error("cannot write %s: %s", path, exc.strerror)
                     return 1
             return 0
         finally:

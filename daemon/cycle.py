@@ -44,6 +44,7 @@ no logging (the shell logs state changes once, from :attr:`ControlCycle.state_ch
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from array import array
 
@@ -53,8 +54,9 @@ from hydrarc.daemon.estimation import SpoolEstimator, VelocityObserver
 from hydrarc.daemon.supervisor import NEVER, Supervisor, SupervisorInputs
 from hydrarc.daemon.telemetry import TelemetryFrames, cycles_for_period
 from hydrarc.daemon.trajectory import HoldTarget, InitialisationFilter, PointToPoint, make_desired
+from hydrarc.daemon.trajectory.filter import companion_expm
 from hydrarc.dbc.contract import (
-    Contract, ControllerId, DaemonState, FaultCode, NodeState, OperatorCommand, TrajectoryId,
+    Contract, ControllerId, DaemonState, FaultCode, NodeState, OperatorCommand, TrajectoryId, ValveState,
 )
 from hydrarc.dbc.e2e import FrameChecker, next_counter
 
@@ -103,8 +105,23 @@ class ControlCycle:
     sensors_seen : bool
         A complete valid set of samples has arrived (READY=1).
     cycles, tracking_cycles, deadline_misses, late_frames, surplus_frames, ignored_frames,
-    foreign_frames : int
+    foreign_frames, status_after_compute : int
     supervisor, controller, checkers (frame ID -> FrameChecker)
+
+    Snapshot of the last :meth:`compute` (plain attributes, overwritten every cycle; for traces
+    and benchmarks, read between cycles):
+
+    fresh_bits : int
+        Samples of the cycle accepted in its window: bit 0 ENCODER, bit 1 PRESSURE, bit 2
+        VALVE_STATUS.
+    law_ran : bool
+        The control law ran (TRACKING, valve driving, ENCODER and PRESSURE fresh).
+    position_m, p1_pa, p2_pa, supply_pa : float
+        The last accepted measurements [m], [Pa].
+    encoder_fault, pressure_fault : bool
+        The sensor nodes' Fault flags of the last accepted frames.
+    desired_m, error_m, velocity_mps, spool_m, current_a : float
+        ``x1d``, ``e1 = x1 - x1d``, ``x2``, ``xv`` used and the current sent.
     """
 
     def __init__(self, cfg: DaemonConfig, contract: Contract) -> None:
@@ -174,6 +191,9 @@ class ControlCycle:
         self._keep_theta = cfg.controller.keep_theta_hat
         self._traj_params = cfg.trajectory.params
         self._poles = cfg.trajectory.params.filter_poles
+        # eq. (48) transition matrix expm(Ac T) for the loop period, once: every new filter
+        # (engagement, motion switch) starts with it instead of computing it on its first step
+        self._filter_phi = companion_expm(self._poles, self.period_s).tolist()
         self.supervisor = Supervisor(cfg.supervisor, trajectory=TRAJECTORY_IDS[cfg.trajectory.name])
         self.inputs = SupervisorInputs()
         self._velocity_from_encoder = cfg.sensors.velocity_source == "encoder"
@@ -227,6 +247,14 @@ class ControlCycle:
         self._seen_target = self.supervisor.target_m
         self.desired_m = math.nan
         self.error_m = math.nan
+        self.fresh_bits = 0
+        self.law_ran = False
+        self.position_m = 0.0
+        self.p1_pa = self.p2_pa = self.supply_pa = 0.0
+        self.encoder_fault = self.pressure_fault = False
+        self._t_cycle_s = math.nan
+        self._status_due_late = False
+        self.status_after_compute = 0
         self.velocity_mps = 0.0
         self.spool_m = 0.0
         self.current_a = 0.0
@@ -316,14 +344,28 @@ class ControlCycle:
 
     def _on_valve_status(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
         ck = self._ck_vs
+        lost_before = ck.lost
         if not self._accept(ck, data, dlc, now_ns):
+            self._status_due_late = False
             return
         v = ck.values
         self._valve_state = v[self._i_vs_state]
         if not self._window_open:
-            # the driver also reports every state change at once (after a VALVE_CMD): its state
-            # counts for the next cycle, its spool sample (not taken at a SYNC) is not used
-            self._vs_event = True
+            self._vs_event = True  # its state counts (age 0) at the next compute
+            if self._status_due_late and ck.lost == lost_before:
+                # realtime: the answer to this cycle's SYNC, after the compute (which did not wait
+                # for it). Its spool was sampled at the SYNC and the estimator still stands at
+                # that sample time, so the correction is applied exactly where it belongs
+                # (update at the same t_s: no propagation); from the next cycle on the estimate
+                # equals the on-time case. Only the frame right after the compute, with no
+                # counter gap: a later one is a state-change report (sent after a VALVE_CMD,
+                # spool not sampled at a SYNC), whose spool is not used.
+                self._status_due_late = False
+                self.status_after_compute += 1
+                self._spool_meas_m = v[self._i_vs_spool]
+                self.spool_estimator.update(self._t_cycle_s, 0.0, self._spool_meas_m)
+                return
+            self._status_due_late = False
             return
         if self._vs_fresh:
             self.surplus_frames += 1
@@ -358,16 +400,80 @@ class ControlCycle:
         """All samples of the current cycle are in (VALVE_STATUS only on every 5th SYNC)."""
         return self._enc_fresh and self._pres_fresh and (self._vs_fresh or not self._status_expected)
 
+    @property
+    def law_samples_complete(self) -> bool:
+        """ENCODER and PRESSURE of the current cycle are in: what the law needs. The realtime
+        shell computes as soon as they are (VALVE_STATUS, monitoring data every 5th cycle, is
+        accounted when it arrives, see :meth:`on_frame`)."""
+        return self._enc_fresh and self._pres_fresh
+
     # ================================================================== the cycle
     def begin_cycle(self, cycle_index: int, now_ns: int) -> bytes:  # noqa: ARG002 (pure: time only recorded)
         """Open cycle ``cycle_index``'s sample window; returns the SYNC payload to send now."""
         self.cycle_index = cycle_index
         self._window_open = True
         self._enc_fresh = self._pres_fresh = self._vs_fresh = False
+        self._status_due_late = False
         counter = self._sync_counter
         self._status_expected = counter % 5 == 0  # the valve driver answers SYNC 0, 5 and 10
         self._sync_counter = next_counter(counter)
         return self._sync_codec.encode(self._sync_row, counter)
+
+    def warm_up(self, law_cycles: int = 64) -> int:
+        """Run the whole cycle on a throw-away core before the loop starts, so that the first
+        real TRACKING cycles cost what the others cost.
+
+        Measured in the realtime runs: the first two TRACKING cycles took 775 and 520 us (the
+        others ~90): first calls of the law, the filter's matrix exponential, the engagement.
+        The transition matrix is precomputed in ``__init__``; this runs a second
+        :class:`ControlCycle` of the same configuration (``auto_enable`` on) through a synthetic
+        frame stream -- sensors valid, READY, TRACKING, the valve's rising edge, engagement,
+        ``law_cycles`` law cycles -- so that every function of the hot path has run (the
+        interpreter specialises its bytecode in the first executions) and nothing of this core
+        is touched: its command stream is the same with or without the warm-up
+        (``tests/test_daemon_cycle.py``). Pure (no bus, no clock); returns the law cycles run.
+        """
+        import gc
+
+        cfg = self.cfg
+        ghost = ControlCycle(dataclasses.replace(
+            cfg, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True)), self.contract)
+        codecs = [self.contract.message(n) for n in ("ENCODER", "PRESSURE", "VALVE_STATUS")]
+        counters = [0, 0, 0]
+        enc, pres, vs = codecs
+        mid_pa = 0.5 * cfg.supervisor.supply_min_pa + 0.5 * cfg.supervisor.pressure_max_pa
+        valve_state = int(ValveState.DISABLED)
+        period_ns = self.period_ns
+        law = 0
+        k = 0
+        while law < law_cycles and k < law_cycles + 200:
+            now = k * period_ns
+            ghost.begin_cycle(k, now)
+            frames = [(enc, {"ENCODER_Position": 0.0, "ENCODER_Velocity": 0.0, "ENCODER_VelocityValid": 1}),
+                      (pres, {"PRESSURE_P1": mid_pa, "PRESSURE_P2": mid_pa, "PRESSURE_PS": mid_pa})]
+            if ghost._status_expected:
+                frames.append((vs, {"VALVE_STATUS_State": valve_state, "VALVE_STATUS_Spool": ghost.spool_m}))
+            for codec, values in frames:
+                i = codecs.index(codec)
+                data = codec.encode_mapping(values, counters[i])
+                counters[i] = next_counter(counters[i])
+                ghost.on_frame(codec.frame_id, data, codec.dlc, now)
+            ghost.compute(k * self.period_s, now)
+            sup = ghost.supervisor
+            # the valve driver: FAILSAFE on FailSafe, ENABLED on Enable (after the low commands)
+            if sup.command_failsafe:
+                valve_state = int(ValveState.FAILSAFE)
+            elif sup.valve_enable:
+                valve_state = int(ValveState.ENABLED)
+            else:
+                valve_state = int(ValveState.DISABLED)
+            law += 1 if ghost.law_ran else 0
+            k += 1
+        ghost.begin_shutdown()
+        ghost.summary()
+        del ghost
+        gc.collect()  # the ghost's garbage now, not in the first cycles
+        return law
 
     def loop_watchdog_miss(self) -> None:
         """The shell found this cycle starting later than the loop watchdog allows."""
@@ -387,6 +493,8 @@ class ControlCycle:
         trips the supervisor (INTERNAL_ERROR) and the fail-safe command is returned.
         """
         self._window_open = False
+        self._status_due_late = self._status_expected and not self._vs_fresh
+        self._t_cycle_s = t_s
         self.outbox.clear()
         self.cycles += 1
         try:
@@ -427,14 +535,16 @@ class ControlCycle:
         elif inp.valve_status_age_cycles != NEVER:
             inp.valve_status_age_cycles += 1
         inp.e2e_errors_total = self._e2e_errors
-        inp.encoder_fault = self._enc_fault == 1
-        inp.pressure_fault = self._p_fault == 1
+        inp.encoder_fault = self.encoder_fault = self._enc_fault == 1
+        inp.pressure_fault = self.pressure_fault = self._p_fault == 1
         inp.valve_state = self._valve_state
         position_m = self._position_m
-        inp.position_m = position_m
-        inp.p1_pa = self._p1_pa
-        inp.p2_pa = self._p2_pa
-        inp.supply_pa = self._ps_pa
+        inp.position_m = self.position_m = position_m
+        inp.p1_pa = self.p1_pa = self._p1_pa
+        inp.p2_pa = self.p2_pa = self._p2_pa
+        inp.supply_pa = self.supply_pa = self._ps_pa
+        self.fresh_bits = (1 if enc_fresh else 0) | (2 if pres_fresh else 0) | (4 if vs_fresh else 0)
+        law_ran = False
         if self._pending_cmd != OperatorCommand.NONE:
             inp.command = self._pending_cmd
             inp.command_trajectory = self._pending_traj
@@ -470,6 +580,7 @@ class ControlCycle:
             if enc_fresh and pres_fresh:
                 u_a = self.controller.step(position_m, velocity_mps, load_pressure_pa, spool_m, ref, self.period_s)
                 self._last_law_a = u_a
+                law_ran = True
                 self.error_m = e = position_m - ref[0]
             else:
                 # a lost sample: hold the last command (zero-order hold over the gap) rather than
@@ -493,6 +604,7 @@ class ControlCycle:
             self.desired_m = position_m
             self.error_m = 0.0
 
+        self.law_ran = law_ran
         # -- supervisor -> valve command ------------------------------------------------------
         inp.output_current_a = u_a
         inp.watchdog_missed = self._watchdog_missed
@@ -556,11 +668,20 @@ class ControlCycle:
         else:
             ctrl.reset()
         self._motion = self._make_motion(self.supervisor.trajectory, position_m, t_s)
-        self._filter = InitialisationFilter(self._motion, self._poles)
+        self._filter = self._new_filter(self._motion)
         self._filter.start(t_s, ctrl.lemma1_initial_derivs(position_m, velocity_mps, load_pressure_pa, spool_m))
         self._switch_pending = False
         self._last_law_a = 0.0
         self._engaged = True
+
+    def _new_filter(self, motion) -> InitialisationFilter:
+        """Eq. (48) filter for ``motion`` with the period's transition matrix already in its
+        cache (the filter reuses a cached matrix for any step within 1e-9 of its ``dt``, so the
+        first step costs what the others cost: no matrix exponential in the loop)."""
+        f = InitialisationFilter(motion, self._poles)
+        f._phi = self._filter_phi  # noqa: SLF001 -- read-only list of rows, shared by all filters
+        f._dt_cached = self.period_s  # noqa: SLF001
+        return f
 
     def _note_selection(self) -> None:
         sup = self.supervisor
@@ -583,7 +704,7 @@ class ControlCycle:
             motion.move_to(sup.target_m, t_s)  # the planner continues its own motion
         else:
             self._motion = self._make_motion(sup.trajectory, old[0], t_s)
-            self._filter = InitialisationFilter(self._motion, self._poles)
+            self._filter = self._new_filter(self._motion)
         self._filter.start(t_s, (old[0], old[1], old[2], old[3]))  # type: ignore[union-attr]
         self._switch_pending = False
 
@@ -688,6 +809,7 @@ class ControlCycle:
             "lost_frames": {ck.codec.name: ck.lost for ck in self.checkers.values() if ck.lost},
             "held_cycles": self.held_cycles,
             "late_frames": self.late_frames,
+            "status_after_compute": self.status_after_compute,
             "surplus_frames": self.surplus_frames,
             "ignored_frames": self.ignored_frames,
             "foreign_frames": self.foreign_frames,

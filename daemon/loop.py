@@ -34,7 +34,9 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 import time
+from array import array
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -43,7 +45,7 @@ import can
 from hydrarc.daemon.cycle import ControlCycle
 from hydrarc.daemon.service.sdnotify import Notifier
 
-__all__ = ["DaemonLoop", "LoopTiming", "RunResult", "run_with_emulator"]
+__all__ = ["DaemonLoop", "LoopTiming", "RunResult", "TimingHistogram", "TimingRecords", "run_with_emulator"]
 
 _log = logging.getLogger("hydrarcd")
 
@@ -53,13 +55,79 @@ _MAX_WAIT_S = 0.01
 _MAX_DRAIN = 64
 
 
+class TimingHistogram:
+    """Fixed-size histogram of durations [ns]: 1 us bins up to ``max_us`` (10 ms, the loop watchdog), one overflow bin, the
+    exact maximum. Preallocated; :meth:`add` is one division, one index, no allocation.
+
+    Quantiles are read at 1 us resolution (the bin's upper edge); a quantile in the overflow bin
+    is reported as the exact maximum.
+    """
+
+    __slots__ = ("counts", "n", "max_ns", "_last")
+
+    def __init__(self, max_us: int = 10_000) -> None:
+        self.counts = array("q", bytes(8 * (max_us + 1)))
+        self._last = max_us
+        self.n = 0
+        self.max_ns = 0
+
+    def add(self, ns: int) -> None:
+        i = ns // 1000 if ns > 0 else 0
+        self.counts[i if i < self._last else self._last] += 1
+        self.n += 1
+        if ns > self.max_ns:
+            self.max_ns = ns
+
+    def quantile_us(self, q: float) -> float | None:
+        """The ``q``-quantile [us] (upper edge of its 1 us bin), None when empty."""
+        if self.n == 0:
+            return None
+        rank = max(1, math.ceil(q * self.n))
+        seen = 0
+        for i, c in enumerate(self.counts):
+            seen += c
+            if seen >= rank:
+                return self.max_ns / 1e3 if i == self._last else min(i + 1.0, self.max_ns / 1e3)
+        return self.max_ns / 1e3
+
+    def report(self) -> dict:
+        """``{"n", "p50_us", "p99_us", "p999_us", "max_us"}``."""
+        return {"n": self.n, "p50_us": self.quantile_us(0.5), "p99_us": self.quantile_us(0.99),
+                "p999_us": self.quantile_us(0.999), "max_us": self.max_ns / 1e3 if self.n else None}
+
+
+class TimingRecords:
+    """Per-cycle records of a run (``DaemonLoop(record_timing=True)``): preallocated int64
+    arrays of ``capacity`` cycles, filled in order; cycles beyond the capacity are not recorded
+    (``dropped``). Columns: ``cycle_index``, ``compute_ns`` (samples in -> VALVE_CMD sent),
+    ``core_ns`` (:meth:`ControlCycle.compute` alone), ``cycle_ns`` (SYNC sent -> VALVE_CMD sent),
+    ``jitter_ns`` (SYNC sent - deadline; 0 in lockstep)."""
+
+    COLUMNS = ("cycle_index", "compute_ns", "core_ns", "cycle_ns", "jitter_ns")
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.n = 0
+        self.dropped = 0
+        for name in self.COLUMNS:
+            setattr(self, name, array("q", bytes(8 * capacity)))
+
+    def columns(self) -> dict[str, memoryview]:
+        """Column name -> the ``n`` filled entries (``numpy.asarray`` takes them without a copy)."""
+        return {name: memoryview(getattr(self, name))[: self.n] for name in self.COLUMNS}
+
+
 @dataclass
 class LoopTiming:
     """Timing figures of a run (realtime mode; lockstep fills what applies).
 
-    ``compute_ns`` / ``jitter_ns`` are preallocated per-cycle records when ``record`` was asked
-    (benchmark), else empty. ``compute`` = samples complete (or window closed) -> VALVE_CMD sent;
-    ``cycle`` = SYNC sent -> VALVE_CMD sent; ``jitter`` = SYNC sent - deadline.
+    ``compute`` = samples complete (or window closed) -> VALVE_CMD sent; ``core`` = the
+    :meth:`ControlCycle.compute` call alone; ``cycle`` = SYNC sent -> VALVE_CMD sent;
+    ``start late`` = SYNC sent - deadline ``t0 + k T``; ``period jitter`` = |change of the start
+    lateness between consecutive cycles| = |SYNC-to-SYNC interval - the periods between them|.
+    The histograms are always kept (fixed size, no allocation per cycle); ``law`` histograms
+    only over the cycles in which the control law ran. ``records`` (per cycle) only when
+    ``DaemonLoop(record_timing=True)``.
     """
 
     deadline_misses: int = 0
@@ -68,9 +136,28 @@ class LoopTiming:
     max_cycle_ns: int = 0
     max_compute_ns: int = 0
     max_jitter_ns: int = 0
-    compute_ns: list[int] = field(default_factory=list)
-    cycle_ns: list[int] = field(default_factory=list)
-    jitter_ns: list[int] = field(default_factory=list)
+    compute: TimingHistogram = field(default_factory=TimingHistogram)
+    compute_law: TimingHistogram = field(default_factory=TimingHistogram)
+    core_law: TimingHistogram = field(default_factory=TimingHistogram)
+    cycle: TimingHistogram = field(default_factory=TimingHistogram)
+    start_late: TimingHistogram = field(default_factory=TimingHistogram)
+    period_jitter: TimingHistogram = field(default_factory=TimingHistogram)
+    records: TimingRecords | None = None
+
+    def report(self, mode: str, period_s: float) -> dict:
+        """The figures as JSON-ready dict (``--timing-json``, ``summary.timing``)."""
+        return {
+            "mode": mode, "period_s": period_s, "cycles": self.cycle.n,
+            "deadline_misses": self.deadline_misses, "skipped_cycles": self.skipped_cycles,
+            "watchdog_misses": self.watchdog_misses,
+            "max_cycle_s": self.max_cycle_ns * 1e-9, "max_compute_s": self.max_compute_ns * 1e-9,
+            "max_jitter_s": self.max_jitter_ns * 1e-9,
+            "compute_us": self.compute.report(), "compute_law_us": self.compute_law.report(),
+            "core_compute_law_us": self.core_law.report(), "cycle_us": self.cycle.report(),
+            "start_late_us": self.start_late.report() if mode == "realtime" else None,
+            "period_jitter_us": self.period_jitter.report() if mode == "realtime" else None,
+            "histogram_resolution_us": 1.0,
+        }
 
 
 @dataclass
@@ -99,12 +186,20 @@ class DaemonLoop:
     clock_ns : callable
         The monotonic clock [ns] (``time.monotonic_ns``); the only clock this module reads.
     record_timing : bool
-        Keep per-cycle timing records (benchmark); off in the service.
+        Keep per-cycle timing records (benchmark; :class:`TimingRecords` in
+        ``timing.records``); off in the service. The histograms are kept always.
+    record_capacity : int
+        Cycles the records hold (preallocated, 40 bytes each; default 200 000 = 200 s at 1 kHz).
+    on_cycle : callable(core) or None
+        Called after each cycle, outside the timed interval (benchmark traces of the core's
+        snapshot attributes). None in the service.
     """
 
     def __init__(self, core: ControlCycle, bus: can.BusABC, notifier: Notifier, *, timing: str,
                  sensor_timeout_s: float, sample_window_s: float, spin_s: float, watchdog_s: float,
-                 clock_ns: Callable[[], int] = time.monotonic_ns, record_timing: bool = False) -> None:
+                 clock_ns: Callable[[], int] = time.monotonic_ns, record_timing: bool = False,
+                 record_capacity: int = 200_000,
+                 on_cycle: Callable[[ControlCycle], None] | None = None) -> None:
         if timing not in ("lockstep", "realtime"):
             raise ValueError(f"timing: unknown mode {timing!r}")
         self.core = core
@@ -118,7 +213,9 @@ class DaemonLoop:
         self.watchdog_ns = int(watchdog_s * 1e9)
         self.clock_ns = clock_ns
         self.record_timing = record_timing
-        self.timing = LoopTiming()
+        self.timing = LoopTiming(records=TimingRecords(record_capacity) if record_timing else None)
+        self.on_cycle = on_cycle
+        self._last_late_ns: int | None = None
         self._stop = False
         self._ready_sent = False
         # one preallocated Message per frame the daemon sends; only .data changes per cycle
@@ -155,13 +252,14 @@ class DaemonLoop:
             return
         self.core.on_frame(msg.arbitration_id, msg.data, msg.dlc, self.clock_ns())
 
-    def _receive_until(self, until_ns: int, stop_when_complete: bool) -> None:
-        """Feed received frames to the core until ``until_ns`` (or the cycle's samples are in)."""
+    def _receive_until(self, until_ns: int, stop_when_complete: bool, law_samples_only: bool = False) -> None:
+        """Feed received frames to the core until ``until_ns`` (or the cycle's samples are in:
+        all of them, or with ``law_samples_only`` ENCODER and PRESSURE)."""
         core = self.core
         clock = self.clock_ns
         recv = self.bus.recv
         while not self._stop:
-            if stop_when_complete and core.samples_complete:
+            if stop_when_complete and (core.law_samples_complete if law_samples_only else core.samples_complete):
                 return
             remaining = until_ns - clock()
             if remaining <= 0:
@@ -248,9 +346,10 @@ class DaemonLoop:
             self._drain()  # operator frames, heartbeats queued behind the samples
             t_in = clock()
             payload = core.compute(k * period_s, t_in)
+            t_core = clock()
             self._send(self._cmd_msg, payload)
             t_out = clock()
-            self._account(k, t_sync, t_in, t_out, deadline_ns=None)
+            self._account(k, t_sync, t_in, t_core, t_out, deadline_ns=None)
             self._after_compute(t_out)
             k += 1
         return False
@@ -277,6 +376,8 @@ class DaemonLoop:
             late = t_sync - deadline
             if late >= period_ns:  # overran by whole periods: drop those slots, stay on the grid
                 skip = late // period_ns
+                if max_cycles is not None and k + skip >= max_cycles:
+                    skip = max_cycles - k  # only the slots of the run count, not those after its end
                 self.timing.skipped_cycles += skip
                 self.timing.deadline_misses += skip
                 k += skip
@@ -288,19 +389,22 @@ class DaemonLoop:
                 core.loop_watchdog_miss()
             self._drain()  # frames queued during the spin belong to the previous cycle
             self._send(self._sync_msg, core.begin_cycle(k, t_sync))
-            self._receive_until(t_sync + self.sample_window_ns, stop_when_complete=True)
+            # the law needs ENCODER and PRESSURE only; VALVE_STATUS (monitoring, every 5th
+            # cycle) is not waited for: the core accounts it when it arrives after the compute
+            self._receive_until(t_sync + self.sample_window_ns, stop_when_complete=True, law_samples_only=True)
             if self._stop:
                 break
             t_in = clock()
             payload = core.compute(k * period_s, t_in)
+            t_core = clock()
             self._send(self._cmd_msg, payload)
             t_out = clock()
-            self._account(k, t_sync, t_in, t_out, deadline_ns=deadline)
+            self._account(k, t_sync, t_in, t_core, t_out, deadline_ns=deadline)
             self._after_compute(t_out)
             k += 1
         return False
 
-    def _account(self, k: int, t_sync: int, t_in: int, t_out: int, deadline_ns: int | None) -> None:
+    def _account(self, k: int, t_sync: int, t_in: int, t_core: int, t_out: int, deadline_ns: int | None) -> None:
         tm = self.timing
         cycle_ns = t_out - t_sync
         compute_ns = t_out - t_in
@@ -308,24 +412,52 @@ class DaemonLoop:
             tm.max_cycle_ns = cycle_ns
         if compute_ns > tm.max_compute_ns:
             tm.max_compute_ns = compute_ns
+        tm.compute.add(compute_ns)
+        tm.cycle.add(cycle_ns)
+        core = self.core
+        if core.law_ran:
+            tm.compute_law.add(compute_ns)
+            tm.core_law.add(t_core - t_in)
         jitter_ns = 0
         if deadline_ns is not None:
             jitter_ns = t_sync - deadline_ns
             if jitter_ns > tm.max_jitter_ns:
                 tm.max_jitter_ns = jitter_ns
+            tm.start_late.add(jitter_ns)
+            last = self._last_late_ns
+            if last is not None:
+                d = jitter_ns - last
+                tm.period_jitter.add(d if d >= 0 else -d)
+            self._last_late_ns = jitter_ns
             if t_out > deadline_ns + self.period_ns:
                 tm.deadline_misses += 1
-        if self.record_timing:
-            tm.compute_ns.append(compute_ns)
-            tm.cycle_ns.append(cycle_ns)
-            tm.jitter_ns.append(jitter_ns)
-        self.core.note_cycle_timing(cycle_ns, tm.deadline_misses)
+        rec = tm.records
+        if rec is not None:
+            i = rec.n
+            if i < rec.capacity:
+                rec.cycle_index[i] = k
+                rec.compute_ns[i] = compute_ns
+                rec.core_ns[i] = t_core - t_in
+                rec.cycle_ns[i] = cycle_ns
+                rec.jitter_ns[i] = jitter_ns
+                rec.n = i + 1
+            else:
+                rec.dropped += 1
+        core.note_cycle_timing(cycle_ns, tm.deadline_misses)
+        if self.on_cycle is not None:
+            self.on_cycle(core)
+
+    def timing_report(self) -> dict:
+        """:meth:`LoopTiming.report` of this run, plus the send errors."""
+        out = self.timing.report(self.timing_mode, self.core.period_s)
+        out["send_errors"] = self.send_errors
+        return out
 
 
 def run_with_emulator(daemon_cfg, emulator_cfg, *, channel: str | None = None, contract=None,
                       log_path: str | None = None, notifier: Notifier | None = None,
                       max_cycles: int | None = None, record_timing: bool = False,
-                      core: ControlCycle | None = None):
+                      core: ControlCycle | None = None, warm_up: bool = True):
     """Daemon and emulator in one process on python-can's ``virtual`` bus (tests, ``make demo``
     on a host without vcan0).
 
@@ -334,6 +466,7 @@ def run_with_emulator(daemon_cfg, emulator_cfg, *, channel: str | None = None, c
     records every frame in ``candump -L`` format (python-can's ``CanutilsLogWriter``, in its
     own listener thread). ``max_cycles`` defaults to ``daemon_cfg.loop.max_cycles``. ``core``: a
     :class:`ControlCycle` built by the caller from ``daemon_cfg`` (tests instrument it).
+    ``warm_up``: :meth:`ControlCycle.warm_up` before the bus opens, as ``hydrarcd`` does.
 
     Returns ``(core, loop, node, result)``: the :class:`ControlCycle` (``core.summary()``), the
     :class:`DaemonLoop`, the ``EmulatorNode`` and the :class:`RunResult`.
@@ -350,6 +483,8 @@ def run_with_emulator(daemon_cfg, emulator_cfg, *, channel: str | None = None, c
     dcfg = dataclasses.replace(daemon_cfg, bus=dataclasses.replace(daemon_cfg.bus, interface="virtual", channel=chan))
     ecfg = dataclasses.replace(emulator_cfg, bus=dataclasses.replace(emulator_cfg.bus, interface="virtual", channel=chan))
     core = core if core is not None else ControlCycle(dcfg, contract)
+    if warm_up:
+        core.warm_up()
     daemon_bus = open_bus(dcfg.bus, can_filters=[{"can_id": fid, "can_mask": 0x7FF, "extended": False}
                                                  for fid in sorted(core.checkers)])
     emulator_bus = open_bus(ecfg.bus, can_filters=receive_filters(contract))

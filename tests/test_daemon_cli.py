@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -86,7 +87,7 @@ _HARNESS = textwrap.dedent("""
     import dataclasses
     from hydrarc.daemon.cli import main
 
-    channel, daemon_yaml, log_path = sys.argv[1:4]
+    channel, daemon_yaml, log_path, timing_path = sys.argv[1:5]
     contract = load_contract()
     ecfg = load_emulator_config("config/emulator.yaml", interface="virtual", channel=channel, timing="lockstep")
     node = EmulatorNode(ecfg, open_bus(ecfg.bus, can_filters=receive_filters(contract)), contract)
@@ -94,7 +95,7 @@ _HARNESS = textwrap.dedent("""
     threading.Thread(target=node.run, args=(stop.is_set,), daemon=True).start()
     from hydrarc.daemon.loop import _Recorder
     recorder = _Recorder(can.Bus(interface="virtual", channel=channel, ignore_config=True), log_path)
-    rc = main(["--config", daemon_yaml, "--interface", "virtual", "--channel", channel])
+    rc = main(["--config", daemon_yaml, "--interface", "virtual", "--channel", channel, "--timing-json", timing_path])
     stop.set()
     recorder.stop()
     sys.exit(rc)
@@ -111,7 +112,8 @@ def test_sigterm_sends_the_failsafe_command_and_exits_0(tmp_path):
     sock.settimeout(30.0)
     env = dict(os.environ, NOTIFY_SOCKET=str(notify), WATCHDOG_USEC="1000000")
     env.pop("WATCHDOG_PID", None)
-    proc = subprocess.Popen([sys.executable, "-c", _HARNESS, "hydrarcd-sigterm", str(daemon_yaml), str(log)],
+    timing_json = tmp_path / "timing.json"
+    proc = subprocess.Popen([sys.executable, "-c", _HARNESS, "hydrarcd-sigterm", str(daemon_yaml), str(log), str(timing_json)],
                             cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
     try:
         got = b""
@@ -140,6 +142,11 @@ def test_sigterm_sends_the_failsafe_command_and_exits_0(tmp_path):
     i_en, i_fs, i_i = (cmd.index(f"VALVE_CMD_{s}") for s in ("Enable", "FailSafe", "Current"))
     assert any(c[i_en] == 1 for c in cmds)                        # it was driving the valve
     assert (cmds[-1][i_en], cmds[-1][i_fs], cmds[-1][i_i]) == (0, 1, 0.0)  # the last word: fail-safe
+    timing = json.loads(timing_json.read_text())                  # --timing-json, written at the end
+    assert timing["mode"] == "lockstep" and timing["start_late_us"] is None
+    assert timing["compute_us"]["n"] == timing["cycles"] == len(cmds) - 1 > 0
+    assert 0 < timing["compute_law_us"]["n"] < timing["cycles"]
+    assert timing["compute_us"]["p50_us"] <= timing["compute_us"]["p99_us"] <= timing["compute_us"]["max_us"]
 
 
 def test_sigterm_of_the_installed_program_exits_0_promptly(tmp_path):

@@ -78,6 +78,9 @@ def test_arcd_over_the_bus_tracks_like_the_offline_simulation(sensors):
           f"rms {offline['rms_error_m']:.3e} final {offline['final_max_abs_error_m']:.3e}")
     assert result.reason == "duration" and bus["cycles"] == 3000 and node.cycles == 3000
     assert bus["state"] == "TRACKING" and bus["fault"] == "NONE" and bus["rejected"] == {}
+    # lockstep waits for every sample, VALVE_STATUS too: nothing is accounted after the compute
+    assert bus["status_after_compute"] == 0 and bus["late_frames"] == 0
+    assert result.timing.compute.n == 3000 and result.timing.compute_law.n == core.tracking_cycles - bus["held_cycles"]
     assert bus["tracking_cycles"] > 2990
     assert bus["max_abs_error_m"] <= 2.0 * offline["max_abs_error_m"]
     assert bus["rms_error_m"] <= 2.0 * offline["rms_error_m"]
@@ -229,3 +232,23 @@ def test_realtime_mode_runs_against_the_realtime_emulator():
     # machine's load, so only that some ran and the emulator answered them is asserted.
     assert summary["cycles"] > 0 and node.cycles >= summary["cycles"] - 2 and core.sensors_seen
     assert summary["state"] in ("TRACKING", "SAFE")
+
+
+def test_timing_histogram_quantiles_at_1us_resolution():
+    from hydrarc.daemon.loop import TimingHistogram
+
+    h = TimingHistogram(max_us=100)
+    assert h.report()["p50_us"] is None
+    for us in range(1, 101):           # 0.5, 1.5, ..., 99.5 us: bins 0..99
+        h.add(us * 1000 - 500)
+    h.add(250_000)                     # far beyond the histogram: the exact maximum
+    r = h.report()
+    assert r["n"] == 101 and r["max_us"] == 250.0
+    assert r["p50_us"] == 51.0          # 51st of 101 values: 50.5 us, in the bin [50, 51) us
+    assert r["p99_us"] == 100.0         # rank 100: 99.5 us, upper edge of its bin
+    assert r["p999_us"] == 250.0        # rank 101 is in the overflow bin: reported as the exact max
+    h2 = TimingHistogram(max_us=100)
+    for _ in range(99):
+        h2.add(10_200)
+    h2.add(60_000)
+    assert h2.quantile_us(0.99) == 11.0 and h2.quantile_us(1.0) == 60.0

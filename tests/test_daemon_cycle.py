@@ -336,3 +336,86 @@ def test_configured_point_to_point_stays_inside_the_soft_limits():
     for k in range(30):
         run_cycle(core2, rig2, k)
     assert core2._motion.end_m == pytest.approx(0.15)                      # the paper's 0.3 m move
+
+
+def _scripted_stream(core: ControlCycle, rig: Rig) -> list:
+    """Per cycle: the VALVE_CMD payload, the telemetry payloads, the core's outputs -- over an
+    engagement, a sensor gap into SAFE, an operator RESET and re-engagement, and a trajectory
+    switch while tracking."""
+    out: list = []
+    for k in range(400):
+        rig.position_m = 1e-4 * math.sin(0.01 * k)  # a moving measurement: the law's output varies
+        frames = None
+        if k == 170:
+            frames = [rig.encoder(), rig.pressure(), rig.status(), rig.operator(OperatorCommand.RESET)]
+        elif k == 300:
+            frames = [rig.encoder(), rig.pressure(),
+                      rig.operator(OperatorCommand.TRAJECTORY, trajectory=int(TrajectoryId.FAST_SINE))]
+        cmd = run_cycle(core, rig, k, frames, encoder=not 150 <= k < 158)  # gap -> ENCODER_TIMEOUT
+        out.append((k, cmd, [bytes(p) for _, p in core.outbox], core.current_a, core.desired_m, core.error_m,
+                    core.spool_m, core.velocity_mps, int(core.supervisor.state)))
+    return out
+
+
+def test_warm_up_leaves_the_command_stream_unchanged():
+    """The warm-up runs on a throw-away core: the real one behaves bit for bit as without it."""
+    cold, warm = make_core(), make_core()
+    assert warm.warm_up() == 64
+    assert warm.cycles == 0 and warm.supervisor.state == DaemonState.INIT and warm.controller.theta_hat == cold.controller.theta_hat
+    a, b = _scripted_stream(cold, Rig()), _scripted_stream(warm, Rig())
+    assert cold.summary() == warm.summary()
+    assert cold.tracking_cycles > 300 and cold.supervisor.commands_accepted == 2
+    assert a == b
+
+
+def test_valve_status_after_the_compute_is_accounted_as_if_on_time():
+    """Realtime does not wait for VALVE_STATUS: when it comes after the compute of its cycle it
+    still counts as fresh for the supervisor and corrects the spool estimate at its sample time,
+    so from the next cycle on the estimate is the on-time one (next test). 200 cycles with every
+    status late: no VALVE_STATUS_TIMEOUT, tracking throughout."""
+    on_time, late = make_core(), make_core()
+    rig_a, rig_b = Rig(), Rig()
+    for k in range(200):
+        run_cycle(on_time, rig_a, k)
+        # the late core: the status frame of a status cycle only after compute
+        now = k * PERIOD_NS
+        sync = late.begin_cycle(k, now)
+        frames = [rig_b.encoder(), rig_b.pressure()]
+        status_cycle = CONTRACT.message("SYNC").decode(sync)[1] % 5 == 0
+        for fid, data in frames:
+            late.on_frame(fid, data, len(data), now + 1000)
+        assert late.law_samples_complete and (late.samples_complete != status_cycle)
+        enable, failsafe, _ = decode_cmd(late.compute(k * 1e-3, now + 2000))
+        if status_cycle:
+            fid, data = rig_b.status(Spool=2e-6 * math.sin(0.05 * k))
+            late.on_frame(fid, data, len(data), now + 3000)
+        rig_b.valve_state = (ValveState.FAILSAFE if failsafe else ValveState.ENABLED if enable
+                             else rig_b.valve_state if rig_b.valve_state == ValveState.ENABLED else ValveState.DISABLED)
+    assert late.supervisor.state == DaemonState.TRACKING and late.supervisor.fault == FaultCode.NONE
+    assert late.status_after_compute == 40 and late.summary()["status_after_compute"] == 40
+    assert on_time.status_after_compute == 0
+    assert late.late_frames == 0
+
+
+def test_late_status_correction_equals_the_on_time_correction():
+    """The estimator corrected after the compute (same sample time) ends where an on-time
+    correction puts it, bit for bit."""
+    a, b = make_core(), make_core()
+    for core in (a, b):
+        core.spool_estimator.update(0.0, 0.01)
+        core.spool_estimator.update(0.001, 0.01)
+    a.spool_estimator.update(0.002, 0.01, 3e-4)          # on time: propagate + correct
+    b.spool_estimator.update(0.002, 0.01)                 # compute without the sample
+    b.spool_estimator.update(0.002, 0.0, 3e-4)            # the late frame: correct at the same t_s
+    assert a.spool_estimator.spool_m == b.spool_estimator.spool_m
+    assert a.spool_estimator.null_offset_a == b.spool_estimator.null_offset_a
+    assert a.spool_estimator.update(0.003, 0.01) == b.spool_estimator.update(0.003, 0.01)
+
+
+def test_snapshot_attributes_describe_the_last_cycle():
+    core, rig = make_core(), Rig()
+    for k in range(10):
+        run_cycle(core, rig, k)
+    assert core.law_ran and core.fresh_bits == 3 and core.p1_pa == pytest.approx(5.17e6) and not core.pressure_fault
+    run_cycle(core, rig, 10, encoder=False)
+    assert not core.law_ran and core.fresh_bits == 2 + 4
