@@ -43,6 +43,10 @@ CHANNEL = os.environ.get("HYDRARC_VCAN_CHANNEL", "vcan0")
 TIME_SCALE = float(os.environ.get("HYDRARC_VCAN_TIME_SCALE") or 1.0)
 IN_VM = bool(os.environ.get("HYDRARC_VCAN_IN_VM"))
 BIN = Path(sys.executable).parent  # the venv's console scripts: hydrarcd, hydrarc-emulator, hydrarc-plot
+#: CPUs for the daemon and the emulator (``taskset -c``); the VM puts both on one vCPU ...
+LOOP_CPUS = os.environ.get("HYDRARC_VCAN_LOOP_CPUS", "")
+#: ... and candump, the foreign nodes and hydrarc-plot on the other
+AUX_CPUS = os.environ.get("HYDRARC_VCAN_AUX_CPUS", "")
 
 #: A frame ID outside the bus contract, sent once by the harness to know that candump records.
 PROBE_ID = 0x7F0
@@ -53,6 +57,21 @@ PROBE_DATA_HEX = "4859445241524300"  # "HYDRARC\0"
 DAEMON_SENSOR_TIMEOUT_S = 0.15     # loop.sensor_timeout_s (lock-step wait for a cycle's samples)
 EMULATOR_BUS_SILENCE_S = 0.25      # timing.lockstep_wall_timeout_s (valve driver fail-safe)
 PROCESS_START_S = 15.0             # a Python process's start-up (imports) until it is on the bus
+
+
+def loop_argv(argv: list) -> list:
+    """``argv`` pinned to ``LOOP_CPUS`` when set (the VM: a lock-step exchange on one vCPU is a
+    context switch instead of a cross-CPU wake-up, which costs milliseconds under TCG)."""
+    if LOOP_CPUS and shutil.which("taskset"):
+        return ["taskset", "-c", LOOP_CPUS, *argv]
+    return argv
+
+
+def aux_argv(argv: list) -> list:
+    """``argv`` pinned to ``AUX_CPUS`` when set: recorders and noise sources off the loop's vCPU."""
+    if AUX_CPUS and shutil.which("taskset"):
+        return ["taskset", "-c", AUX_CPUS, *argv]
+    return argv
 
 
 def wall(seconds: float) -> float:
@@ -221,7 +240,9 @@ class LogTail:
         self._pos = 0
         self._rest = b""
 
-    def new_frames(self) -> list[Frame]:
+    def new_frames(self, ids: set[int] | None = None) -> list[Frame]:
+        """Frames appended since the last call (only those with an identifier in ``ids``: a
+        cheap text match first, so a flooded bus costs little to follow)."""
         try:
             with open(self.path, "rb") as f:
                 f.seek(self._pos)
@@ -233,19 +254,22 @@ class LogTail:
         lines = chunk.split(b"\n")
         self._rest = lines.pop()  # an incomplete last line waits for the next read
         out = []
+        pats = None if ids is None else tuple(f" {i:03X}#".encode() for i in ids)
         for raw in lines:
+            if pats is not None and not any(p in raw for p in pats):
+                continue
             fr = parse_line(raw.decode("ascii", "replace"))
             if fr is not None:
                 out.append(fr)
         return out
 
-    def wait_for(self, predicate: Callable[[Frame], bool], timeout_s: float, what: str,
+    def wait_for(self, ids: set[int], predicate: Callable[[Frame], bool], timeout_s: float, what: str,
                  alive: Callable[[], str | None] | None = None) -> Frame:
-        """The first new frame with ``predicate(frame)``; AssertionError after ``timeout_s`` or
-        when ``alive()`` returns a reason (a process died)."""
+        """The first new frame with an identifier in ``ids`` and ``predicate(frame)``;
+        AssertionError after ``timeout_s`` or when ``alive()`` returns a reason (a process died)."""
         deadline = time.monotonic() + timeout_s
         while True:
-            for fr in self.new_frames():
+            for fr in self.new_frames(ids):
                 if predicate(fr):
                     return fr
             if alive is not None:
@@ -262,7 +286,7 @@ class Candump:
 
     def __init__(self, workdir: Path, path: Path, channel: str = CHANNEL) -> None:
         self.path = path
-        self.proc = Proc("candump", ["candump", "-L", channel], workdir, stdout=path)
+        self.proc = Proc("candump", aux_argv(["candump", "-L", channel]), workdir, stdout=path)
         self.channel = channel
 
     def start(self) -> "Candump":
@@ -273,7 +297,7 @@ class Candump:
         while True:
             run_tool(["cansend", self.channel, f"{PROBE_ID:03X}#{PROBE_DATA_HEX}"])
             try:
-                tail.wait_for(lambda f: f.can_id == PROBE_ID, 0.5, "candump probe frame")
+                tail.wait_for({PROBE_ID}, lambda f: True, wall(0.5), "candump probe frame")
                 return self
             except AssertionError:
                 if not self.proc.running:
@@ -353,29 +377,53 @@ class Rig:
     daemon: Proc | None = None
     extra: list[Proc] = field(default_factory=list)
     tail: LogTail | None = None
+    killed: set[str] = field(default_factory=set)  #: processes a test killed on purpose
 
     def dead(self) -> str | None:
         """A reason when a process that should run has exited."""
         for p in (self.candump.proc, self.emulator, self.daemon, *self.extra):
-            if p is not None and p.popen is not None and not p.running:
+            if p is not None and p.popen is not None and not p.running and p.name not in self.killed:
                 return f"{p.name} exited {p.returncode}: {p.stderr_tail()}"
         return None
 
     def start_daemon(self, duration_s: float | None, *extra_args: str) -> Proc:
-        argv = [BIN / "hydrarcd", "--config", self.daemon_yaml, "--summary-json", self.summary_path]
+        argv = loop_argv([BIN / "hydrarcd", "--config", self.daemon_yaml, "--summary-json", self.summary_path])
         if duration_s is not None:
             argv += ["--duration", f"{duration_s:g}"]
         self.daemon = Proc("hydrarcd", argv + list(extra_args), self.workdir).start()
         return self.daemon
 
+    def kill9(self, proc: Proc) -> float:
+        """SIGKILL ``proc`` (no clean-up, no last frame); returns when it is gone."""
+        self.killed.add(proc.name)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(wall(10.0))
+        return time.monotonic()
+
     def add(self, name: str, argv: list) -> Proc:
-        p = Proc(name, argv, self.workdir).start()
+        """Another process on the bus (a foreign node), on the auxiliary CPUs."""
+        p = Proc(name, aux_argv(argv), self.workdir).start()
         self.extra.append(p)
         return p
 
-    def wait_frame(self, predicate: Callable[[Frame], bool], timeout_s: float, what: str) -> Frame:
+    def wait_frame(self, message: str, predicate: Callable[[dict], bool], timeout_s: float, what: str) -> Frame:
+        """The next frame of ``message`` whose cantools decoding satisfies ``predicate``."""
         assert self.tail is not None
-        return self.tail.wait_for(predicate, timeout_s, what, alive=self.dead)
+        msg = dbc().get_message_by_name(message)
+        return self.tail.wait_for({msg.frame_id}, lambda f: predicate(msg.decode(f.data, decode_choices=False)),
+                                  timeout_s, what, alive=self.dead)
+
+    def wait_tracking(self, tracking_frames: int = 5) -> None:
+        """Until the daemon reports TRACKING, the valve driver ENABLED, and ``tracking_frames``
+        more TELEM_TRACKING frames (10 cycles each) went by."""
+        tracking = choice_value("TELEM_STATUS", "TELEM_STATUS_State", "TRACKING")
+        self.wait_frame("TELEM_STATUS", lambda v: v["TELEM_STATUS_State"] == tracking, wall(PROCESS_START_S),
+                        "TELEM_STATUS State TRACKING")
+        enabled = choice_value("VALVE_STATUS", "VALVE_STATUS_State", "ENABLED")
+        self.wait_frame("VALVE_STATUS", lambda v: v["VALVE_STATUS_State"] == enabled, wall(10.0),
+                        "VALVE_STATUS State ENABLED")
+        for _ in range(tracking_frames):
+            self.wait_frame("TELEM_TRACKING", lambda v: True, wall(10.0), "TELEM_TRACKING")
 
     def summary(self) -> dict:
         import json
@@ -392,22 +440,26 @@ class Rig:
 
 
 def start_rig(workdir: Path, *, daemon_overrides: dict | None = None, emulator_overrides: dict | None = None,
-              before_emulator: Callable[["Rig"], None] | None = None) -> Rig:
-    """candump, then the emulator (waits for its first heartbeat); the daemon is the caller's."""
+              wait_for_emulator: bool = True) -> Rig:
+    """candump, then the emulator; the daemon is the caller's (:meth:`Rig.start_daemon`).
+
+    ``wait_for_emulator``: return only once the emulator's first heartbeat is on the bus, so that
+    the daemon's very first SYNC is answered (runs whose frame counts are checked). Without it the
+    daemon may start while the emulator is still importing (it waits in WAIT_SENSORS): faster,
+    for the tests that start asserting once the loop is TRACKING.
+    """
     workdir.mkdir(parents=True, exist_ok=True)
     log_path = workdir / "run.log"
     dy = daemon_config(workdir, daemon_overrides)
     ey = emulator_config(workdir, emulator_overrides)
     dump = Candump(workdir, log_path).start()
-    emulator = Proc("hydrarc-emulator", [BIN / "hydrarc-emulator", "--config", ey], workdir)
+    emulator = Proc("hydrarc-emulator", loop_argv([BIN / "hydrarc-emulator", "--config", ey]), workdir)
     rig = Rig(workdir, log_path, dy, ey, workdir / "summary.json", dump, emulator)
     rig.tail = LogTail(log_path)
     try:
-        if before_emulator is not None:
-            before_emulator(rig)
         emulator.start()
-        hb_encoder = 0x702
-        rig.wait_frame(lambda f: f.can_id == hb_encoder, wall(PROCESS_START_S), "emulator heartbeat (HB_ENCODER)")
+        if wait_for_emulator:
+            rig.wait_frame("HB_ENCODER", lambda v: True, wall(PROCESS_START_S), "emulator heartbeat (HB_ENCODER)")
     except BaseException:
         rig.stop_all()
         raise
@@ -448,6 +500,18 @@ def frames_of(frames: list[Frame], name: str) -> Iterator[tuple[Frame, dict]]:
             yield fr, msg.decode(fr.data, decode_choices=False, scaling=True)
 
 
+def first_failsafe_command(frames: list[Frame]) -> Frame:
+    """The daemon's first VALVE_CMD with FailSafe 1 after it drove the valve (Enable 1); the
+    commands of INIT, before tracking, carry FailSafe 1 as well."""
+    driving = False
+    for fr, v in frames_of(frames, "VALVE_CMD"):
+        if v["VALVE_CMD_Enable"] == 1:
+            driving = True
+        elif driving and v["VALVE_CMD_FailSafe"] == 1:
+            return fr
+    raise AssertionError("no fail-safe VALVE_CMD after Enable 1 in the log")
+
+
 def choice_value(message: str, signal_name: str, label: str) -> int:
     """Numeric value of a DBC choice (e.g. TELEM_STATUS_State 'SAFE' -> 4)."""
     sig = dbc().get_message_by_name(message).get_signal_by_name(signal_name)
@@ -459,3 +523,70 @@ def choice_value(message: str, signal_name: str, label: str) -> int:
 
 def cansend_frame(can_id: int, data: bytes) -> str:
     return f"{can_id:03X}#{data.hex().upper()}"
+
+
+# ---------------------------------------------------------------------------------------------
+# A foreign node: cangen's random frames on every identifier that is not ours
+
+NOISE_CHANNEL = os.environ.get("HYDRARC_VCAN_NOISE_CHANNEL", "vcan1")
+
+
+def complement_filters(excluded: set[int], bits: int = 11) -> list[tuple[int, int]]:
+    """``(can_id, can_mask)`` prefix blocks covering every ``bits``-bit identifier except
+    ``excluded`` exactly once (at most ``bits`` blocks per excluded identifier)."""
+    full = (1 << bits) - 1
+    out: list[tuple[int, int]] = []
+
+    def split(prefix: int, length: int) -> None:
+        span = bits - length
+        lo, hi = prefix << span, (prefix << span) | ((1 << span) - 1)
+        if not any(lo <= e <= hi for e in excluded):
+            out.append((lo, full & ~((1 << span) - 1)))
+        elif length < bits:
+            split(prefix << 1, length + 1)
+            split((prefix << 1) | 1, length + 1)
+
+    split(0, 0)
+    return out
+
+
+def noise_unavailable_reason() -> str | None:
+    """The foreign node needs a second vcan (the noise source) and the kernel's CAN gateway."""
+    if not Path("/sys/class/net", NOISE_CHANNEL).exists():
+        return (f"{NOISE_CHANNEL} (noise source) not present: ip link add dev {NOISE_CHANNEL} type vcan; "
+                f"ip link set {NOISE_CHANNEL} up; modprobe can-gw")
+    if shutil.which("cangw") is None:
+        return "cangw not installed (apt-get install can-utils)"
+    return None
+
+
+class ForeignNode:
+    """``cangen <noise channel> -I r -L r -D r``: random identifiers, lengths and payloads,
+    routed to ``CHANNEL`` by kernel gateway rules (``cangw``) that pass every identifier except
+    the contract's, so the noise is foreign by construction, never one of our frames."""
+
+    def __init__(self, workdir: Path, excluded: set[int], gap_ms: float = 1.0, burst: int = 8) -> None:
+        self.workdir = workdir
+        self.rules = [["-s", NOISE_CHANNEL, "-d", CHANNEL, "-e", "-f", f"{cid:X}:{mask:X}"]
+                      for cid, mask in complement_filters(excluded)]
+        self.cangen = Proc("cangen", aux_argv(["cangen", NOISE_CHANNEL, "-I", "r", "-L", "r", "-D", "r", "-g",
+                                               f"{gap_ms:g}", "-c", str(burst), "-i"]), workdir)
+        self._added: list[list[str]] = []
+
+    def start(self) -> "ForeignNode":
+        for rule in self.rules:
+            run_tool(["cangw", "-A", *rule])
+            self._added.append(rule)
+        self.cangen.start()
+        return self
+
+    def stop(self) -> None:
+        self.cangen.stop(signal.SIGTERM, timeout_s=wall(5.0))
+        errors = []
+        for rule in self._added:  # only the rules this node added (never cangw -F)
+            try:
+                run_tool(["cangw", "-D", *rule])
+            except AssertionError as exc:
+                errors.append(str(exc))
+        self._added.clear()
+        assert not errors, errors[0]
