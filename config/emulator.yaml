@@ -46,6 +46,7 @@ timing:
   mode: realtime                # realtime | lockstep; --timing overrides
   period_s: 0.001               # lockstep: plant advance per SYNC
   lockstep_wall_timeout_s: 0.25 # lockstep: fail-safe when the bus is silent this long (wall clock)
+  command_delay_s: 0.0          # lockstep: VALVE_CMD acts this long after its SYNC (rig: ~0.5e-3), < period_s
 
 heartbeat_period_s: 0.1
 

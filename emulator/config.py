@@ -35,6 +35,14 @@ class TimingConfig:
                                               "the valve driver goes fail-safe [s]")
     realtime_max_step_s: float = spec(0.001, gt=0.0, le=0.01,
                                       doc="realtime: the plant is advanced in chunks of at most this [s]")
+    command_delay_s: float = spec(0.0, ge=0.0,
+                                  doc="lockstep: a VALVE_CMD takes effect this long after its cycle's SYNC, "
+                                      "0 <= d < period_s (a rig's bus frames + compute) [s]")
+
+    def __post_init__(self) -> None:
+        if not self.command_delay_s < self.period_s:
+            raise ValueError(f"command_delay_s: must be < period_s "
+                             f"({self.command_delay_s:g} >= {self.period_s:g})")
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,11 @@ Timing modes (``timing.mode``):
 * ``realtime``: emulator time is wall time since start; the plant is advanced to the wall clock
   (in chunks of at most ``realtime_max_step_s``) on every received frame and every idle wake-up.
 * ``lockstep``: the plant advances exactly one ``period_s`` per valid SYNC (the first SYNC is
-  t = 0), so a run is deterministic and independent of CPU speed. The valve driver's command
+  t = 0), so a run is deterministic and independent of CPU speed. With
+  ``timing.command_delay_s = d > 0`` the first VALVE_CMD after a SYNC first advances the plant by
+  ``d`` under the old current, then takes effect; the next SYNC completes the period (the
+  transport delay of a rig's bus and compute; ``d = 0``: the command acts at the sample
+  instant). The valve driver's command
   timeout runs on emulator time; in addition, when no SYNC or VALVE_CMD arrives for
   ``lockstep_wall_timeout_s`` of wall time the driver goes fail-safe (COMMAND_TIMEOUT) and, as
   long as the bus stays silent, VALVE_STATUS is sent with every heartbeat: a killed daemon is
@@ -97,6 +101,7 @@ class EmulatorNode:
         self._chunk_ns = self.period_ns if self.lockstep else round(cfg.timing.realtime_max_step_s * 1e9)
         self._hb_period_ns = round(cfg.heartbeat_period_s * 1e9)
         self._wall_timeout_ns = round(cfg.timing.lockstep_wall_timeout_s * 1e9)
+        self._delay_ns = round(cfg.timing.command_delay_s * 1e9) if self.lockstep else 0
 
         # pure parts
         self.scenario = Scenario(cfg.scenario)
@@ -133,6 +138,7 @@ class EmulatorNode:
 
         # time
         self.t_ns = 0                     #: emulator (plant) time since start [ns]
+        self.sync_t_ns = 0                #: lockstep: emulator time of the last valid SYNC [ns]
         self.cycles = 0                   #: valid SYNCs answered
         self._started_wall_ns = clock_ns()
         self._last_rx_wall_ns = self._started_wall_ns
@@ -213,8 +219,9 @@ class EmulatorNode:
         if self.lockstep:
             if self._first_sync:
                 self._first_sync = False
-            else:
-                self.advance_to(self.t_ns + self.period_ns)
+            else:  # one period after the last SYNC (part of it may have run at the command)
+                self.sync_t_ns += self.period_ns
+                self.advance_to(self.sync_t_ns)
         else:
             self.advance_to(wall_ns - self._started_wall_ns)
         wall_s = wall_ns * 1e-9
@@ -255,6 +262,8 @@ class EmulatorNode:
             self._last_rx_wall_ns = wall_ns
             if not self.lockstep:
                 self.advance_to(wall_ns - self._started_wall_ns)
+            elif self._delay_ns and not self._first_sync:
+                self.advance_to(self.sync_t_ns + self._delay_ns)  # old current until the command lands
             checker = self.cmd_checker
             reason = checker.check(msg.data, msg.dlc, self.t_ns)
             if reason == ACCEPTED:

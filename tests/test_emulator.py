@@ -364,3 +364,43 @@ def test_paper_plant_variant_and_failsafe_spool_offset():
         assert status["VALVE_STATUS_FaultBits"] == ValveFaultBit.FAILSAFE_REQUESTED
     finally:
         rig.close()
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 3e-4])
+def test_lockstep_command_delay_switches_the_current_d_after_the_sync(delay_s):
+    """``timing.command_delay_s = d``: the plant runs d of each period on the previous current,
+    the rest on the new one; d = 0 is the plain zero-order hold (same floats as before)."""
+    rig = Rig(timing=TimingConfig(mode="lockstep", command_delay_s=delay_s))
+    try:
+        enable(rig)
+        reference = TwoChamberPlant(rig.cfg.plant)
+        s = rig.node.state
+        delay_ns, period_ns = round(delay_s * 1e9), round(rig.cfg.timing.period_s * 1e9)
+        rest_s, delay_s = (period_ns - delay_ns) * 1e-9, delay_ns * 1e-9  # the node's integer-ns steps
+        current = [0.01 if k < 20 else -0.004 for k in range(40)]
+        previous = 0.0
+        for k, i in enumerate(current):
+            rig.send_sync()
+            if k > 0:
+                s = reference.step(s, current[k - 1], 0.0, rest_s)
+            assert rig.node.state == s  # exactly: the same steps in the same order
+            rig.send_cmd(True, i)
+            if delay_s:
+                s = reference.step(s, previous, 0.0, delay_s)
+                assert rig.node.t_ns == rig.node.sync_t_ns + delay_ns
+            else:
+                assert rig.node.t_ns == rig.node.sync_t_ns
+            assert rig.node.state == s
+            rig.send_cmd(True, i)  # a repeated command in the same cycle moves nothing
+            assert rig.node.state == s
+            previous = i
+        assert rig.node.t_ns == rig.node.sync_t_ns + delay_ns
+    finally:
+        rig.close()
+
+
+def test_command_delay_must_be_shorter_than_the_period():
+    from hydrarc.config import ConfigError, from_mapping
+
+    with pytest.raises(ConfigError, match="command_delay_s"):
+        from_mapping(EmulatorConfig, {"timing": {"mode": "lockstep", "command_delay_s": 0.001}})
