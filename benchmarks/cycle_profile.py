@@ -120,13 +120,11 @@ def replay_bare(dcfg, contract, cycles, commands) -> tuple[np.ndarray, np.ndarra
         for _, fid, data, dlc, t_f in frames:
             on_frame(fid, data, dlc, t_f)
         t1 = clock()
-        held = core.held_cycles
         payload = compute(t_s, t_c)
         t2 = clock()
         intake_ns[i] = t1 - t0
         compute_ns[i] = t2 - t1
-        law[i] = core._engaged and core.supervisor.state == DaemonState.TRACKING and core.held_cycles == held \
-            and core._enc_fresh and core._pres_fresh
+        law[i] = core.law_ran
         if payload != commands[i]:
             identical = False
     return intake_ns, compute_ns, law, identical
@@ -229,7 +227,6 @@ def replay_sections(dcfg, contract, cycles, repeat: int) -> tuple[dict[str, np.n
                 t2 = clock()
                 for t in timers.values():
                     t.acc = t.calls = 0
-                held = core.held_cycles
                 payload = core.compute(t_s, t_c)
                 t3 = clock()
                 cmd_msg.data[:] = payload
@@ -252,8 +249,7 @@ def replay_sections(dcfg, contract, cycles, repeat: int) -> tuple[dict[str, np.n
                                 ("compute: rest", (t3 - t2) - inner), ("send (virtual bus)", t4 - t3)):
                     if v < out[name][i]:
                         out[name][i] = v
-                law[i] = core._engaged and core.supervisor.state == DaemonState.TRACKING \
-                    and core.held_cycles == held and core._enc_fresh and core._pres_fresh
+                law[i] = core.law_ran
     finally:
         for cls, name, original in originals:
             setattr(cls, name, original)

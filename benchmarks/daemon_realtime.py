@@ -301,7 +301,8 @@ def run(args, interface: str, channel: str, out: Path) -> dict:
     daemon_prefix = [] if not args.no_rt else _prefix(False, daemon_cpu, None)
     daemon_cmd = daemon_prefix + [py, inst, "hydrarcd", str(out / "daemon-timing.npz"), "--",
                                   "--config", str(dcfg), "--duration", f"{args.duration:g}",
-                                  "--summary-json", str(out / "summary.json")]
+                                  "--summary-json", str(out / "summary.json"),
+                                  "--timing-json", str(out / "timing.json")]
     (out / "commands.txt").write_text(" ".join(emu_cmd) + "\n" + " ".join(daemon_cmd) + "\n")
     watcher = None if not args.watch else Watcher(interface, channel, recover=not args.no_recover,
                                                  max_frames=int((args.duration + 30) / PERIOD_S * 4.5))
@@ -419,7 +420,8 @@ def analyse(out: Path, result: dict) -> dict:
                         "foreign_frames": summary.get("foreign_frames"),
                         "cycles_without_ENCODER": missing_enc, "cycles_without_PRESSURE": missing_prs,
                         "status_cycles_without_VALVE_STATUS": missing_vs,
-                        "held_cycles": summary.get("held_cycles")},
+                        "held_cycles": summary.get("held_cycles"),
+                        "status_after_compute": summary.get("status_after_compute")},
         "emulator_side": {"SYNC": emu["SYNC"], "VALVE_CMD": emu["VALVE_CMD"], "cycles": emu["cycles"],
                           "valve_state_at_end": emu["valve_state"], "send_errors": emu["send_errors"]},
         "resets_sent": result["operator"]["resets_sent"],
@@ -452,7 +454,8 @@ def analyse(out: Path, result: dict) -> dict:
     lost_d = sum((ds["lost_frames"] or {}).values())
     print(f"frames lost, daemon side: counter gaps {ds['lost_frames'] or {}}, rejected {ds['rejected'] or {}}, "
           f"late (after the sample window) {ds['late_frames']}; cycles without ENCODER {missing_enc}, "
-          f"without PRESSURE {missing_prs}, status cycles without VALVE_STATUS {missing_vs}; "
+          f"without PRESSURE {missing_prs}, status cycles without VALVE_STATUS in the window {missing_vs} "
+          f"(accounted after the compute: {ds['status_after_compute']}); "
           f"held (law skipped) {ds['held_cycles']}")
     es = figures["emulator_side"]
     unanswered = n - es["cycles"]
@@ -476,6 +479,13 @@ def analyse(out: Path, result: dict) -> dict:
         f"{e['fault']} at {e['t_s']:.2f} s for {e['cycles'] * PERIOD_S:.2f} s" + ("" if e["left"] else " (to the end)")
         for e in episodes[:8]) + (", ..." if len(episodes) > 8 else "")
         + (f"; operator RESETs sent {result['operator']['resets_sent']}" if tl is not None else ""))
+    timing_json = out / "timing.json"  # the daemon's own percentiles (hydrarcd --timing-json)
+    if timing_json.exists():
+        own = json.loads(timing_json.read_text())
+        figures["daemon_timing_json"] = own
+        print(f"daemon's own --timing-json: compute law p50/p99/max {own['compute_law_us']['p50_us']} / "
+              f"{own['compute_law_us']['p99_us']} / {own['compute_law_us']['max_us']} us, deadline misses "
+              f"{own['deadline_misses']} ({own['skipped_cycles']} skipped slots)")
     print(f"tracking (TRACKING {tracking.sum()} of {n} cycles): max |e| {_um(summary.get('max_abs_error_m'))}, "
           f"rms {_um(summary.get('rms_error_m'))}; final state {summary.get('state')} ({summary.get('fault')})")
     emu_share = result.get("emulator_cpu_share")

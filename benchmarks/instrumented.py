@@ -6,23 +6,24 @@
     python benchmarks/instrumented.py hydrarc-emulator OUT.json -- --config ... --timing realtime
 
 ``hydrarcd``: the unchanged :func:`hydrarc.daemon.cli.main`, with the loop's own per-cycle
-timing records switched on (``DaemonLoop(record_timing=True)``, the daemon's benchmark hook) and
-written to ``OUT.npz`` after the run: ``compute_ns`` (samples in -> VALVE_CMD sent), ``cycle_ns``
-(SYNC sent -> VALVE_CMD sent), ``jitter_ns`` (SYNC sent - deadline), one entry per cycle, plus
-the loop's counters; and a per-cycle trace of the core read after each cycle (outside the timed
-interval, from ``ControlCycle.note_cycle_timing``): supervisor ``state`` and ``fault``, ``fresh`` (bit 0
-ENCODER, bit 1 PRESSURE, bit 2 VALVE_STATUS of that cycle), ``law`` (the law ran this cycle),
-``current_a``, ``position_m``, ``error_m``, ``p1_pa``, ``p2_pa``; and ``core_ns``, the time of the
-``ControlCycle.compute`` call alone (two clock reads added around it), so that ``compute_ns -
-core_ns`` is the VALVE_CMD send. The CLI does not expose these records yet (its ``--summary-json`` has the
-maxima only); once it does, the benchmark can run ``hydrarcd`` directly.
+timing records switched on (``DaemonLoop(record_timing=True)``, preallocated arrays) and its
+``on_cycle`` observer recording the core's public snapshot after each cycle (outside the timed
+interval), written to ``OUT.npz`` after the run: ``compute_ns`` (samples in -> VALVE_CMD sent),
+``core_ns`` (the ``ControlCycle.compute`` call alone, so ``compute_ns - core_ns`` is the VALVE_CMD
+send), ``cycle_ns`` (SYNC sent -> VALVE_CMD sent), ``jitter_ns`` (SYNC sent - deadline),
+``cycle_index``, one entry per cycle, plus the loop's counters; and the trace: supervisor
+``state`` and ``fault``, ``fresh`` (bit 0 ENCODER, bit 1 PRESSURE, bit 2 VALVE_STATUS of that
+cycle), ``law`` (the law ran this cycle), ``current_a``, ``position_m``, ``error_m``, ``p1_pa``,
+``p2_pa``, ``ps_pa``, ``sensor_flags`` (bit 0 ENCODER_Fault, bit 1 PRESSURE_Fault). The
+percentiles alone need no patching: ``hydrarcd --timing-json PATH``.
 
 ``hydrarc-emulator``: the unchanged :func:`hydrarc.emulator.cli.main`; after the node stops, the
 emulator's receive counters are written to ``OUT.json``: SYNC and VALVE_CMD accepted, lost (alive
 counter gaps), rejected by reason, the valve driver's final state and fault bits, frames sent and
 send errors. The frames the emulator lost are the other half of "frames lost".
 
-Nothing in the control or emulation path is replaced; only the end of a run is observed.
+Nothing in the control or emulation path is replaced: the loop's constructor gets the two
+benchmark keywords, and the end of a run is observed.
 """
 
 from __future__ import annotations
@@ -32,16 +33,14 @@ import sys
 import time
 
 
-#: duration of the last ControlCycle.compute call [ns] (written by the wrapper, read by the trace)
-core_compute_ns = [0]
-
-
 class _Trace:
-    """Per-cycle values of the core, in numpy blocks grown rarely (no per-cycle allocation)."""
+    """Per-cycle values of the core's public snapshot, in numpy blocks grown rarely (no
+    per-cycle allocation)."""
 
     _BLOCK = 1 << 16
-    _FIELDS = (("state", "i1"), ("fault", "i1"), ("fresh", "i1"), ("law", "i1"), ("core_ns", "i8"), ("current_a", "f8"),
-               ("position_m", "f8"), ("error_m", "f8"), ("p1_pa", "f8"), ("p2_pa", "f8"))
+    _FIELDS = (("state", "i1"), ("fault", "i1"), ("fresh", "i1"), ("law", "i1"), ("sensor_flags", "i1"),
+               ("current_a", "f8"), ("position_m", "f8"), ("error_m", "f8"), ("p1_pa", "f8"), ("p2_pa", "f8"),
+               ("ps_pa", "f8"))
 
     def __init__(self) -> None:
         import numpy as np
@@ -49,7 +48,6 @@ class _Trace:
         self._np = np
         self.n = 0
         self.cols = {name: np.zeros(self._BLOCK, dtype) for name, dtype in self._FIELDS}
-        self._held = 0
 
     def record(self, core) -> None:
         i = self.n
@@ -59,17 +57,15 @@ class _Trace:
                 cols[name] = self._np.concatenate([cols[name], self._np.zeros_like(cols[name][:self._BLOCK])])
         cols["state"][i] = int(core.supervisor.state)
         cols["fault"][i] = int(core.supervisor.fault)
-        fresh = (1 if core._enc_fresh else 0) | (2 if core._pres_fresh else 0) | (4 if core._vs_fresh else 0)
-        cols["fresh"][i] = fresh
-        held = core.held_cycles
-        cols["law"][i] = 1 if (core._engaged and fresh & 3 == 3 and held == self._held) else 0
-        self._held = held
-        cols["core_ns"][i] = core_compute_ns[0]
+        cols["fresh"][i] = core.fresh_bits
+        cols["law"][i] = 1 if core.law_ran else 0
+        cols["sensor_flags"][i] = (1 if core.encoder_fault else 0) | (2 if core.pressure_fault else 0)
         cols["current_a"][i] = core.current_a
-        cols["position_m"][i] = core._position_m
+        cols["position_m"][i] = core.position_m
         cols["error_m"][i] = core.error_m
-        cols["p1_pa"][i] = core._p1_pa
-        cols["p2_pa"][i] = core._p2_pa
+        cols["p1_pa"][i] = core.p1_pa
+        cols["p2_pa"][i] = core.p2_pa
+        cols["ps_pa"][i] = core.supply_pa
         self.n = i + 1
 
     def arrays(self) -> dict:
@@ -79,28 +75,15 @@ class _Trace:
 def _run_daemon(out_path: str, argv: list[str]) -> int:
     import numpy as np
 
-    from hydrarc.daemon import cli, cycle, loop
+    from hydrarc.daemon import cli, loop
 
     original_init = loop.DaemonLoop.__init__
     original_run = loop.DaemonLoop.run
-    original_note = cycle.ControlCycle.note_cycle_timing
-    original_compute = cycle.ControlCycle.compute
     trace = _Trace()
-    clock = time.monotonic_ns
-    slot = core_compute_ns
-
-    def compute(self, t_s, now_ns):
-        t0 = clock()
-        payload = original_compute(self, t_s, now_ns)
-        slot[0] = clock() - t0
-        return payload
-
-    def note(self, cycle_ns, deadline_misses):
-        original_note(self, cycle_ns, deadline_misses)
-        trace.record(self)
 
     def init(self, *args, **kwargs):
         kwargs["record_timing"] = True
+        kwargs["on_cycle"] = trace.record
         original_init(self, *args, **kwargs)
 
     def run(self, max_cycles=None):
@@ -108,18 +91,14 @@ def _run_daemon(out_path: str, argv: list[str]) -> int:
             return original_run(self, max_cycles)
         finally:
             tm = self.timing
-            np.savez(out_path,
-                     compute_ns=np.asarray(tm.compute_ns, dtype=np.int64),
-                     cycle_ns=np.asarray(tm.cycle_ns, dtype=np.int64),
-                     jitter_ns=np.asarray(tm.jitter_ns, dtype=np.int64),
+            cols = {name: np.asarray(col, dtype=np.int64) for name, col in tm.records.columns().items()}
+            np.savez(out_path, **cols,
                      deadline_misses=tm.deadline_misses, skipped_cycles=tm.skipped_cycles,
                      watchdog_misses=tm.watchdog_misses, send_errors=self.send_errors,
-                     period_ns=self.period_ns, **trace.arrays())
+                     records_dropped=tm.records.dropped, period_ns=self.period_ns, **trace.arrays())
 
     loop.DaemonLoop.__init__ = init
     loop.DaemonLoop.run = run
-    cycle.ControlCycle.note_cycle_timing = note
-    cycle.ControlCycle.compute = compute
     return cli.main(argv)
 
 
