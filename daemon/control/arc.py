@@ -26,7 +26,10 @@ Variants (one law, three adaptation modes):
 Partial derivatives: those of ``alpha2`` in closed form (spec §7.1); those of ``alpha3`` with
 respect to ``x1, x2, x3, theta_hat1..3`` and ``t`` by complex-step differentiation of the
 closed-form ``alpha3`` (spec §7.5): ``d alpha3/dq = Im alpha3(q + i h)/h`` with ``h = 1e-30``,
-exact to rounding. Saturated gains (caps ``K2 <= k2_cap`` ...) are held constant: the cap
+exact to rounding. Transport-delay compensation (``design.delay_compensation_s = d > 0``,
+:mod:`hydrarc.daemon.control.delay`): the law is evaluated at the measured state predicted
+``d`` ahead under the last returned current, against the reference shifted to ``t + d``.
+Saturated gains (caps ``K2 <= k2_cap`` ...) are held constant: the cap
 decision is taken on the real part and the capped value carries no imaginary part, so its
 derivative is zero in the partials (spec §10.3).
 """
@@ -37,6 +40,7 @@ import cmath
 import math
 from typing import Callable, Literal, NamedTuple, Sequence
 
+from .delay import DelayPredictor, shift_reference
 from .params import ArcDesign
 
 __all__ = ["ArcController", "LawTerms", "ArcTelemetry", "smooth_projection", "AdaptationMode"]
@@ -208,6 +212,8 @@ class ArcController:
         self._e1 = 0.0
         self._u_sat = 0.0
         self._valid = True
+        d_comp = design.delay_compensation_s
+        self._predictor = DelayPredictor(design, d_comp) if d_comp > 0.0 else None
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -225,6 +231,7 @@ class ArcController:
             self._raw = self._th
         self._terms = None
         self._valid = True
+        self._u_sat = 0.0  # the valve holds no command after a reset
 
     @property
     def theta_hat(self) -> tuple[float, float, float]:
@@ -332,6 +339,9 @@ class ArcController:
         ``ref = (x1d [m], x1d' [m/s], x1d'' [m/s^2], x1d''' [m/s^3], x1d'''' [m/s^4])`` at this sample.
         ``u[k]`` and ``tau[k]`` use ``theta_hat[k]``; then ``theta_hat[k+1]`` is computed with
         ``period_s`` (discrete projection: clipped into the box after every update).
+        With ``design.delay_compensation_s = d > 0`` the law (and ``tau[k]``) is evaluated at the
+        state predicted ``d`` ahead under the previously returned current and at the reference
+        shifted to ``t + d`` (telemetry ``e1`` stays the measured one, ``z2..z4`` are predicted).
         """
         d = self.design
         x3 = load_pressure_pa / d.sc3
@@ -344,7 +354,12 @@ class ArcController:
             self._valid = False
             return math.nan
         th = self._th
-        terms = self.evaluate(position_m, velocity_mps, x3, x4, th, ref)
+        pred = self._predictor
+        if pred is None:
+            terms = self.evaluate(position_m, velocity_mps, x3, x4, th, ref)
+        else:  # compute the current for the instant it reaches the valve
+            p1, p2, p3, p4 = pred.predict(position_m, velocity_mps, x3, x4, th, self._u_sat)
+            terms = self.evaluate(p1, p2, p3, p4, th, shift_reference(ref, pred.delay_s))
         u_a = terms.u_a
         tau = terms.tau
         if not (finite(u_a) and finite(tau[0]) and finite(tau[1]) and finite(tau[2])):
@@ -368,7 +383,9 @@ class ArcController:
                     raw[i] += period_s * g[i] * tau[i]
                     th[i] = smooth_projection(raw[i], lo[i], hi[i], eps0)
         lim = d.current_limit_a
-        return lim if u_a > lim else (-lim if u_a < -lim else u_a)
+        u_sat = lim if u_a > lim else (-lim if u_a < -lim else u_a)
+        self._u_sat = u_sat
+        return u_sat
 
     # ------------------------------------------------------------------ Lemma 1
     def lemma1_initial_derivs(self, position_m: float, velocity_mps: float, load_pressure_pa: float,

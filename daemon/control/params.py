@@ -137,6 +137,10 @@ class ControllerParams:
     g3_min: float = spec(1e-3, gt=0.0, doc="lower guard on g3 = sqrt(Ps_bar - sgn(x4) x3)")
     eps0: float = spec(1e-3, gt=0.0, doc="smooth-projection margin of ARC(s)")
     current_limit_a: float = spec(0.1, gt=0.0, doc="valve current saturation [A] (the valve's rated current)")
+    delay_compensation_s: float = spec(
+        0.0, ge=0.0, lt=0.01,
+        doc="ARC laws: predict the state this far ahead, = the expected sample -> valve-command delay "
+            "(0: off; < the control period) [s] (hydrarc.daemon.control.delay)")
 
     plant: LawPlantConstants = LawPlantConstants()
     baseline: BaselineParams = BaselineParams()
@@ -211,6 +215,7 @@ class ArcDesign:
     vc: float
     sc3: float
     sc4: float
+    delay_compensation_s: float = 0.0  # prediction horizon of the delay compensation (0: off)
 
     @property
     def theorem1_condition(self) -> tuple[float, float, float]:
@@ -270,4 +275,5 @@ def resolve_design(params: ControllerParams) -> ArcDesign:
         fc_bar=pc.coulomb_n / a_sc3,
         vc=pc.coulomb_vc_mps,
         sc3=pc.sc3_pa, sc4=pc.sc4_m,
+        delay_compensation_s=params.delay_compensation_s,
     )
