@@ -5,7 +5,12 @@
     hydrarc-sim --scenario sine|sine-disturbance|fast-sine|point-to-point|all
                 --controller arcd|arcs|drc|baseline|all
                 [--plant paper|two-chamber] [--sensors ideal|realistic] [--duration S]
-                [--parameter-set r1k|paper] [--period S] [--config FILE] [--json] [--plot DIR]
+                [--parameter-set r1k|paper] [--period S] [--delay S] [--delay-compensation S]
+                [--config FILE] [--json] [--plot DIR]
+
+``--delay S``: transport delay from the sample to the command reaching the valve (``0 <= S <
+period``; the plant runs on the previous current for S of every period). ``--delay-compensation
+S``: the ARC laws predict the state S ahead (``controller.delay_compensation_s``).
 
 ``--json`` prints one JSON object per line and controller (keys: scenario, controller,
 max_abs_error_m, rms_error_m, final_max_abs_error_m, max_abs_current_a,
@@ -49,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--parameter-set", choices=("r1k", "paper"), default=None,
                    help="controller parameter set (default: the config's, r1k)")
     p.add_argument("--period", type=float, default=None, metavar="S", help="control period [s] (default 0.001)")
+    p.add_argument("--delay", type=float, default=None, metavar="S",
+                   help="transport delay sample -> valve command, 0 <= S < period [s] (default: the config's, 0)")
+    p.add_argument("--delay-compensation", type=float, default=None, metavar="S",
+                   help="ARC laws: predict the state S ahead (controller.delay_compensation_s) [s]")
     p.add_argument("--config", default=None, metavar="FILE", help="YAML with any of the SimConfig sections")
     p.add_argument("--json", action="store_true", help="one JSON object per line and controller")
     p.add_argument("--plot", default=None, metavar="DIR", help="write PNG figures into DIR")
@@ -80,7 +89,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.period is not None:
         if not (math.isfinite(args.period) and 0.0 < args.period <= 0.01):
             _fail(f"--period: must be in (0, 0.01] s, got {args.period!r}")
-        cfg = dataclasses.replace(cfg, period_s=args.period)
+        try:
+            cfg = dataclasses.replace(cfg, period_s=args.period)
+        except ValueError as exc:  # e.g. the config's delay_s no longer fits the period
+            _fail(str(exc))
+    if args.delay is not None:
+        if not (math.isfinite(args.delay) and 0.0 <= args.delay < cfg.period_s):
+            _fail(f"--delay: must be in [0, period = {cfg.period_s:g}) s, got {args.delay!r}")
+        cfg = dataclasses.replace(cfg, delay_s=args.delay)
+    if args.delay_compensation is not None:
+        if not (math.isfinite(args.delay_compensation) and 0.0 <= args.delay_compensation < cfg.period_s):
+            _fail(f"--delay-compensation: must be in [0, period = {cfg.period_s:g}) s, got {args.delay_compensation!r}")
+        cfg = dataclasses.replace(
+            cfg, controller=dataclasses.replace(cfg.controller, delay_compensation_s=args.delay_compensation))
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 2 * cfg.period_s):
         _fail(f"--duration: must be a finite time of at least two periods, got {args.duration!r}")
     scenarios = list(SCENARIOS) if args.scenario == "all" else [args.scenario]

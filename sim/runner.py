@@ -3,7 +3,13 @@
 Per control period ``T`` (1 ms): sample the plant (ideal outputs or the emulator's sensor models),
 compute the reference of the initialisation filter at ``t_k``, compute the current, hold it
 (zero-order hold) while the plant model integrates over ``T`` with its own RK4 sub-steps (at most
-0.25 ms, shorter when the local dynamics are stiff). Everything is a function of its arguments
+0.25 ms, shorter when the local dynamics are stiff).
+
+Transport delay ``delay_s = d`` (``0 <= d < T``): the current computed from the samples at ``t_k``
+reaches the valve at ``t_k + d`` (bus frames and compute on a rig), so the plant integrates
+``[t_k, t_k + d)`` with ``u[k-1]`` and ``[t_k + d, t_{k+1})`` with ``u[k]``
+(:func:`hold_segments`). ``d = 0`` is the ideal loop, bit for bit the same as before the
+parameter existed. Everything is a function of its arguments
 (the sensors' random generator is seeded): two runs give identical results.
 
 Plant: ``"paper"`` = :class:`hydrarc.emulator.plant.PaperReducedPlant` (the paper's eqs. 1-4),
@@ -16,6 +22,9 @@ feeds it the emulator's sensor models (encoder quantisation, pressure noise and 
 spool feedback noise and quantisation) the way the daemon receives them: velocity from the
 :class:`~hydrarc.daemon.estimation.VelocityObserver` (the encoder sends no velocity), spool from
 the :class:`~hydrarc.daemon.estimation.SpoolEstimator` with a spool measurement every 5th cycle.
+With ``controller.delay_compensation_s = d_c > 0`` the spool estimator switches the current
+``d_c`` after each sample (what the daemon believes the delay is), so that its estimate is the
+spool at the sample instant, which the law's predictor then moves ``d_c`` ahead.
 Errors are always those of the *true* position against the controller's filtered reference,
 ``e1 = x1 - x1d``, as the paper plots them.
 """
@@ -38,7 +47,8 @@ from hydrarc.daemon.trajectory import InitialisationFilter, TrajectoryParams, ma
 from hydrarc.emulator.plant import PlantParams, make_plant
 from hydrarc.emulator.sensors import SensorsConfig, SensorSuite
 
-__all__ = ["Scenario", "SCENARIOS", "DisturbanceParams", "SimConfig", "SimResult", "simulate", "summarize"]
+__all__ = ["Scenario", "SCENARIOS", "DisturbanceParams", "SimConfig", "SimResult", "simulate", "summarize",
+           "hold_segments"]
 
 
 @dataclass(frozen=True)
@@ -78,6 +88,7 @@ class SimConfig:
     """``hydrarc-sim --config`` file: every section optional."""
 
     period_s: float = spec(1e-3, gt=0.0, le=0.01, doc="control period (zero-order hold) [s]")
+    delay_s: float = spec(0.0, ge=0.0, doc="transport delay sample -> command applied, 0 <= d < period_s [s]")
     controller: ControllerParams = ControllerParams()
     trajectory: TrajectoryParams = TrajectoryParams()
     plant: PlantParams = PlantParams()
@@ -86,6 +97,23 @@ class SimConfig:
     velocity_observer: VelocityObserverParams = VelocityObserverParams()
     spool_estimator: SpoolEstimatorParams = SpoolEstimatorParams()
     disturbance: DisturbanceParams = DisturbanceParams()
+
+    def __post_init__(self) -> None:
+        if not self.delay_s < self.period_s:
+            raise ValueError(f"delay_s: must be < period_s ({self.delay_s:g} >= {self.period_s:g})")
+
+
+def hold_segments(t_s: float, period_s: float, delay_s: float, previous_a: float,
+                  current_a: float) -> tuple[tuple[float, float, float], ...]:
+    """The input schedule of one control period ``[t_s, t_s + period_s)`` (pure).
+
+    Returns ``((start_s, duration_s, current_a), ...)``: the previous current for the first
+    ``delay_s`` (the command is still on its way), then the new one for ``period_s - delay_s``.
+    With ``delay_s == 0`` a single segment (the zero-order hold of the ideal loop).
+    """
+    if delay_s > 0.0:
+        return ((t_s, delay_s, previous_a), (t_s + delay_s, period_s - delay_s, current_a))
+    return ((t_s, period_s, current_a),)
 
 
 @dataclass
@@ -116,6 +144,7 @@ class SimResult:
     theta_min: tuple[float, float, float]
     theta_max: tuple[float, float, float]
     nan_steps: int                # steps at which the controller returned NaN (0 A applied)
+    delay_s: float = 0.0          # transport delay of the run [s]
 
 
 def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
@@ -126,6 +155,7 @@ def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
     cfg = config if config is not None else SimConfig()
     sc = SCENARIOS[scenario]
     period = cfg.period_s
+    delay = cfg.delay_s
     duration = sc.duration_s if duration_s is None else duration_s
     n = int(round(duration / period))
     plant = make_plant(plant_kind, cfg.plant)
@@ -165,6 +195,9 @@ def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
     u_applied = 0.0
     last_pressure = None
     last_enc = None
+    u_previous = 0.0
+    # the daemon's belief about the delay: its spool model switches the current that late
+    assumed_delay = cfg.controller.delay_compensation_s
 
     for k in range(n):
         t = k * period
@@ -177,6 +210,8 @@ def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
             x_m = last_enc.position_m if last_enc is not None else math.nan
             pl_pa = (last_pressure.p1_pa - last_pressure.p2_pa) if last_pressure is not None else math.nan
             meas = suite.sample_spool(o, t) if k % every == 0 else None
+            if assumed_delay > 0.0 and k > 0:  # u[k-2] until t_{k-1} + d, then u[k-1]
+                spool_est.update(t - period + assumed_delay, u_previous)
             xv_m = spool_est.update(t, u_applied, meas)
             if use_observer:
                 v_mps = observer.update(t, x_m if enc is not None else math.nan, pl_pa)
@@ -200,13 +235,15 @@ def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
             rec_z[k] = (tel.z2, tel.z3, tel.z4)
             terms = ctrl.last_terms
             rec_phi[k] = terms.phi4 if terms is not None else (math.nan, math.nan, math.nan)
+        u_previous = u_applied
         u_applied = u
         xl = motion.derivs(t)
         rec_x[k], rec_v[k] = o.position_m, o.velocity_mps
         rec_x1d[k], rec_xld[k], rec_xldd[k] = ref[0], xl[0], xl[1]
         rec_u[k], rec_pl[k], rec_p1[k], rec_p2[k] = u, o.load_pressure_pa, o.p1_pa, o.p2_pa
-        force = dist.force_n if (force_on and dist.start_s <= t < dist.end_s) else 0.0
-        state = plant.step(state, u, force, period)
+        for t0, dt, i_a in hold_segments(t, period, delay, u_previous, u):
+            force = dist.force_n if (force_on and dist.start_s <= t0 < dist.end_s) else 0.0
+            state = plant.step(state, i_a, force, dt)
     if is_arc:
         rec_th[n] = ctrl.theta_hat
         rec_raw[n] = ctrl.theta_raw
@@ -217,6 +254,7 @@ def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
         xld_dot_mps=rec_xldd, error_m=rec_x - rec_x1d, current_a=rec_u, load_pressure_pa=rec_pl,
         p1_pa=rec_p1, p2_pa=rec_p2, theta_hat=rec_th, theta_raw=rec_raw, gains_per_s=rec_k, z=rec_z, phi4=rec_phi,
         theta_min=design.theta_min, theta_max=design.theta_max, nan_steps=nan_steps,
+        delay_s=delay,
     )
 
 
