@@ -151,10 +151,16 @@ def _main(argv: Sequence[str] | None) -> int:
             stop["loop"] = loop
             if stop["requested"]:
                 loop.request_stop()
-            log.info("%s on %s/%s, %s timing, period %g ms, %s, trajectory %s%s", cfg.controller.law,
-                     cfg.bus.interface, cfg.bus.channel, lp.timing, lp.period_s * 1e3,
-                     f"velocity from {cfg.sensors.velocity_source}", cfg.trajectory.name,
+            d_c = cfg.controller.params.delay_compensation_s
+            log.info("%s on %s/%s, %s timing, period %g ms, %s, trajectory %s, delay compensation %g ms%s",
+                     cfg.controller.law, cfg.bus.interface, cfg.bus.channel, lp.timing, lp.period_s * 1e3,
+                     f"velocity from {cfg.sensors.velocity_source}", cfg.trajectory.name, d_c * 1e3,
                      f", duration {lp.duration_s:g} s" if lp.duration_s else "")
+            if lp.timing == "realtime" and d_c == 0.0 and cfg.controller.law != "baseline":
+                # on a bus the command lands ~0.5 ms after its samples; the 1 kHz ARC laws do not
+                # tolerate that uncompensated (docs/daemon.md, "Transport delay")
+                log.warning("realtime timing with controller.params.delay_compensation_s 0: set it "
+                            "to the measured sample -> valve-command delay (config/daemon.yaml)")
             notifier.status(f"starting; {core.status_text()}")
             applied = apply_realtime(cfg.realtime, log) if cfg.realtime.any else None
             if applied is not None:

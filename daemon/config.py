@@ -6,7 +6,9 @@ Sections (every key optional; defaults are the paper's and the DBC's)::
     dbc:         null = the packaged dbc/hydrarc.dbc; a relative path is relative to the config file
     loop:        period_s, timing (realtime | lockstep), sensor_timeout_s, sample_window_s,
                  spin_s, watchdog_s, duration_s
-    controller:  law (arcd | arcs | drc | baseline), params (hydrarc.daemon.control.ControllerParams),
+    controller:  law (arcd | arcs | drc | baseline), params (hydrarc.daemon.control.ControllerParams;
+                 params.delay_compensation_s: the sample -> command-applied delay the ARC laws
+                 predict over, code default 0 = off, config/daemon.yaml: the rig's 0.5 ms),
                  keep_theta_hat (keep the estimate across re-enables)
     trajectory:  name (sine | fast-sine | point-to-point | hold), params (TrajectoryParams)
     sensors:     velocity_source (encoder | estimator), max_counter_jump,
@@ -147,6 +149,10 @@ class DaemonConfig:
 
     def __post_init__(self) -> None:
         period = self.loop.period_s
+        d_c = self.controller.params.delay_compensation_s
+        if not d_c < period:  # the command of a sample must land before the next sample
+            raise ValueError(f"controller.params.delay_compensation_s: must be < loop.period_s "
+                             f"({d_c:g} >= {period:g})")
         for name, p in (("sensors.velocity.period_s", self.sensors.velocity.period_s),
                         ("sensors.spool.period_s", self.sensors.spool.period_s)):
             # a value left at its default follows the loop; a different explicit one is a conflict

@@ -199,6 +199,10 @@ class ControlCycle:
         self._velocity_from_encoder = cfg.sensors.velocity_source == "encoder"
         self.velocity_observer = VelocityObserver(cfg.sensors.velocity)
         self.spool_estimator = SpoolEstimator(cfg.sensors.spool)
+        # the delay the law's predictor assumes (0: off): the spool model switches each new
+        # command this long after its sample too, so that x4 is the spool *at* the sample and the
+        # predictor alone moves it d ahead (else the delay is counted twice)
+        self._command_delay_s = cfg.controller.params.delay_compensation_s
         self._sensor_timeout = cfg.supervisor.sensor_timeout_cycles
         self._status_timeout = cfg.supervisor.valve_status_timeout_cycles
 
@@ -234,7 +238,9 @@ class ControlCycle:
         self._pending_traj = 0
         self._pending_target = 0.0
         self._watchdog_missed = False
-        self._applied_current_a = 0.0
+        self._applied_current_a = 0.0      # u[k-1]: sent in the previous cycle, acting now
+        self._previous_applied_a = 0.0     # u[k-2]: acting until t_{k-1} + delay
+        self._t_previous_s = math.nan      # t_{k-1}: the previous compute's sample time
         self._last_law_a = 0.0
         self.held_cycles = 0
         self._engaged = False
@@ -510,7 +516,7 @@ class ControlCycle:
             except Exception:  # noqa: BLE001 -- the supervisor itself failed: fail-safe regardless
                 pass
             self._engaged = False
-            self._applied_current_a = 0.0
+            self._note_sent(0.0)
             self.current_a = 0.0
             self.state_changed = True
             self.outbox.clear()
@@ -563,8 +569,13 @@ class ControlCycle:
             velocity_mps = self._velocity_enc_mps
         else:
             velocity_mps = v_obs
-        spool_m = self.spool_estimator.update(t_s, self._applied_current_a,
-                                              self._spool_meas_m if vs_fresh else None)
+        spool = self.spool_estimator
+        delay_s = self._command_delay_s
+        if delay_s > 0.0 and t_s > self._t_previous_s + delay_s:  # (False on the first cycle: nan)
+            # u[k-2] acted until its successor landed at t_{k-1} + d, then u[k-1] until t_k
+            spool.update(self._t_previous_s + delay_s, self._previous_applied_a)
+        spool_m = spool.update(t_s, self._applied_current_a, self._spool_meas_m if vs_fresh else None)
+        self._t_previous_s = t_s
         self.velocity_mps = velocity_mps
         self.spool_m = spool_m
 
@@ -623,7 +634,7 @@ class ControlCycle:
             current_a = -lim
         if not sup.drive:
             self._engaged = False
-        self._applied_current_a = current_a
+        self._note_sent(current_a)
         self.current_a = current_a
         ac = current_a if current_a >= 0.0 else -current_a
         if ac > self._max_abs_current:
@@ -672,6 +683,8 @@ class ControlCycle:
         self._filter.start(t_s, ctrl.lemma1_initial_derivs(position_m, velocity_mps, load_pressure_pa, spool_m))
         self._switch_pending = False
         self._last_law_a = 0.0
+        # the reset forgot the last command; the one sent last cycle acts until this one lands
+        ctrl.note_applied_current(self._applied_current_a)
         self._engaged = True
 
     def _new_filter(self, motion) -> InitialisationFilter:
@@ -707,6 +720,14 @@ class ControlCycle:
             self._filter = self._new_filter(self._motion)
         self._filter.start(t_s, (old[0], old[1], old[2], old[3]))  # type: ignore[union-attr]
         self._switch_pending = False
+
+    def _note_sent(self, current_a: float) -> None:
+        """The command of this cycle is ``current_a`` [A]: shift the estimator's command history
+        (u[k-2] <- u[k-1] <- u[k]) and tell the law what was really sent (held cycles, 0 A before
+        Enable and in SAFE, the clamp), which its delay predictor integrates next cycle."""
+        self._previous_applied_a = self._applied_current_a
+        self._applied_current_a = current_a
+        self.controller.note_applied_current(current_a)
 
     # ------------------------------------------------------------------ frames out
     def _encode_command(self, enable: int, failsafe: int, current_a: float) -> bytes:

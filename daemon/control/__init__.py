@@ -5,6 +5,7 @@
     ctrl = make_controller("arcd" | "arcs" | "drc" | "baseline", params)   # params: ControllerParams
     ctrl.reset(theta_hat0=None)
     i_a  = ctrl.step(position_m, velocity_mps, load_pressure_pa, spool_m, ref, period_s)
+    ctrl.note_applied_current(current_a)   # what was really sent, if not i_a (delay predictor)
     ctrl.theta_hat, ctrl.theta_raw, ctrl.telemetry
     ctrl.lemma1_initial_derivs(position_m, velocity_mps, load_pressure_pa, spool_m)
 

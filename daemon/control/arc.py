@@ -387,6 +387,17 @@ class ArcController:
         self._u_sat = u_sat
         return u_sat
 
+    def note_applied_current(self, current_a: float) -> None:
+        """The current [A] really sent to the valve this cycle, when it differs from what
+        :meth:`step` returned (a held cycle, 0 A before Enable or in fail-safe, the shell's clamp).
+
+        The delay predictor integrates the valve lag under the current that acts from the next
+        sample until that sample's command lands (``u[k-1]`` of the module docstring), so it must
+        be the applied one, not the law's last output. A non-finite value counts as 0 A (the
+        fail-safe). Without delay compensation the law does not use it (no effect at all).
+        """
+        self._u_sat = current_a if math.isfinite(current_a) else 0.0
+
     # ------------------------------------------------------------------ Lemma 1
     def lemma1_initial_derivs(self, position_m: float, velocity_mps: float, load_pressure_pa: float,
                               spool_m: float) -> tuple[float, float, float, float]:

@@ -94,6 +94,10 @@ class BaselineController:
     def telemetry(self) -> BaselineTelemetry:
         return self._telemetry
 
+    def note_applied_current(self, current_a: float) -> None:  # noqa: ARG002 (same interface)
+        """The current really sent this cycle [A]: the baseline keeps no model of past commands,
+        so there is nothing to update (the ARC laws' delay predictor uses it)."""
+
     def lemma1_initial_derivs(self, position_m: float, velocity_mps: float, load_pressure_pa: float,
                               spool_m: float) -> tuple[float, float, float, float]:
         """Start the trajectory filter at the measured position and velocity, zero acceleration
