@@ -1,6 +1,8 @@
 # hydrarcd: the ARC(d) controller daemon of the servo axis.
-# Every key is optional; the values below are the defaults. Units are SI. Unknown keys are
-# rejected with their path (one line, exit 2). Reference: docs/daemon.md ("The loop").
+# This is the rig's file (realtime timing, 1 Mbit/s bus). Every key is optional; the values
+# below are the code defaults, except controller.params.delay_compensation_s (code default 0 =
+# off, here the rig's delay). Units are SI. Unknown keys are rejected with their path (one line,
+# exit 2). Reference: docs/daemon.md ("The loop").
 # PyYAML: write exponents with a sign and a decimal point (1.0e+11; "1e11" would be a string).
 
 bus:
@@ -36,6 +38,23 @@ controller:
     theta_hat0: [1.5, 0.5, 0.7]
     delta_d_mps2: 2.0
     current_limit_a: 0.1        # the valve's rated current; every command is clamped to it
+    # Transport delay d from the sample instant (the SYNC) to the instant the valve applies the
+    # command computed from it; ARC(d) predicts the state d ahead (daemon/control/delay.py) and
+    # the spool model switches each command d after its sample. Code default 0 (off): right only
+    # where the command acts at the sample (lockstep against an emulator with
+    # timing.command_delay_s 0, as config/demo.yaml). Without it the 1 kHz ARC(d) saturates
+    # from d ~ 0.3 ms offline (0.6 ms over the emulated bus) and loses the track.
+    # Rig value, 1 Mbit/s, worst-case bit stuffing incl. interframe space: SYNC 75 + ENCODER 135
+    # + PRESSURE 135 us on the bus, compute ~0.08-0.1 ms (--timing-json compute_law_us p50 here),
+    # VALVE_CMD 95 us: 0.44-0.55 ms (0.37-0.47 without stuffing). 0.5 ms is clean for real delays
+    # of 0.4-0.7 ms (offline, paper plant); over the emulated bus (two-chamber plant) the sine
+    # is clean for 0-0.8 ms and the fast sine for 0.3-0.6 ms: over-prediction is as harmful as
+    # delay (0.5 ms against a real 0 saturates the fast sine).
+    # Measure it on the rig: run with --timing-json T.json; d = cycle_us p50 (SYNC sent ->
+    # VALVE_CMD sent, with the sensors' frames and the compute) + the VALVE_CMD frame time
+    # (80-95 us at 1 Mbit/s) + the valve driver's input latency (its datasheet); set the median
+    # here (must be < loop.period_s), and check that max_abs_current_a stays below the limit.
+    delay_compensation_s: 0.5e-3
 
 trajectory:
   name: sine                    # sine | fast-sine | point-to-point | hold; --trajectory overrides

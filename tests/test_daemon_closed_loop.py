@@ -31,16 +31,22 @@ CONTRACT = load_contract()
 
 
 def daemon_config(law: str = "arcd", trajectory: str = "sine", duration_s: float = 2.0,
-                  velocity_source: str = "encoder", **supervisor):
+                  velocity_source: str = "encoder", delay_compensation_s: float = 0.0, **supervisor):
+    """config/daemon.yaml in lockstep; ``delay_compensation_s`` replaces the rig's 0.5 ms (the
+    emulator's lockstep applies the command at the sample unless its command_delay_s says)."""
     cfg = load_daemon_config("config/daemon.yaml", Overrides(
         timing="lockstep", controller=law, trajectory=trajectory, duration_s=duration_s))
     return dataclasses.replace(
         cfg, supervisor=dataclasses.replace(cfg.supervisor, **{"auto_enable": True, **supervisor}),
-        sensors=dataclasses.replace(cfg.sensors, velocity_source=velocity_source))
+        sensors=dataclasses.replace(cfg.sensors, velocity_source=velocity_source),
+        controller=dataclasses.replace(cfg.controller, params=dataclasses.replace(
+            cfg.controller.params, delay_compensation_s=delay_compensation_s)))
 
 
-def emulator_config(ideal: bool = False, encoder_velocity: bool = True, scenario: ScenarioConfig | None = None):
+def emulator_config(ideal: bool = False, encoder_velocity: bool = True, scenario: ScenarioConfig | None = None,
+                    command_delay_s: float = 0.0):
     cfg = load_emulator_config("config/emulator.yaml", timing="lockstep")
+    cfg = dataclasses.replace(cfg, timing=dataclasses.replace(cfg.timing, command_delay_s=command_delay_s))
     s = cfg.sensors
     sensors = dataclasses.replace(s, encoder=dataclasses.replace(s.encoder, velocity_output=encoder_velocity))
     if ideal:  # no noise: what is left is the quantisation of the sensors and of the bus signals
@@ -99,6 +105,45 @@ def test_arcd_over_the_bus_beats_the_baseline_by_a_wide_factor():
     assert base["max_abs_error_m"] > 10.0 * arcd["max_abs_error_m"]
     assert base["rms_error_m"] > 10.0 * arcd["rms_error_m"]
     assert base["theta_hat_final"] is None
+
+
+def test_transport_delay_over_the_bus_needs_the_compensation_and_the_switched_spool_model():
+    """Lockstep with the emulator applying each VALVE_CMD d after its SYNC (a rig's bus + compute),
+    realistic sensors, velocity estimated, the paper's sine, 2 s.
+
+    * d = 0.45 ms (the rig's bus), ``delay_compensation_s`` = d: tracks within 2x of d = 0.
+    * d = 0.45 ms, compensated, but the spool model switching each command at its sample (the
+      daemon before): x4 is then already d ahead and the predictor counts the delay twice ->
+      saturation, the track lost, SAFE.
+    * d = 0.6 ms: uncompensated the loop saturates and goes SAFE; compensated it tracks within 2x.
+      (Uncompensated 0.45 ms still tracks over the bus -- 2.6e-5 m: the old spool model on the
+      held current is itself ~d ahead, an accidental partial compensation; offline with the true
+      spool the margin is 0.2 ms, docs/paper-reproduction.md.)
+    """
+    ecfg = lambda d: emulator_config(encoder_velocity=False, command_delay_s=d)  # noqa: E731
+    dcfg = lambda d_c: daemon_config(velocity_source="estimator", delay_compensation_s=d_c)  # noqa: E731
+    ref, *_ = bus_run(dcfg(0.0), ecfg(0.0))
+    runs = {}
+    for d, d_c in ((0.45e-3, 0.45e-3), (0.6e-3, 0.0), (0.6e-3, 0.6e-3)):
+        runs[d, d_c], *_ = bus_run(dcfg(d_c), ecfg(d))
+    twice_core = ControlCycle(dcfg(0.45e-3), CONTRACT)
+    twice_core._command_delay_s = 0.0  # noqa: SLF001 -- the spool model of before: no switch at d
+    twice, *_ = bus_run(dcfg(0.45e-3), ecfg(0.45e-3), core=twice_core)
+    for name, s in [("d 0", ref), *((f"d {d * 1e3:.2f} ms, d_c {dc * 1e3:.2f}", s) for (d, dc), s in runs.items()),
+                    ("d 0.45, d_c 0.45, spool model unswitched", twice)]:
+        print(f"\n{name}: max {s['max_abs_error_m']:.3e} rms {s['rms_error_m']:.3e} "
+              f"|i| {s['max_abs_current_a']:.4f} A {s['state']} {s['fault']}", end="")
+    lim = 0.1
+    assert ref["state"] == "TRACKING" and ref["max_abs_current_a"] < 0.3 * lim
+    for key in ((0.45e-3, 0.45e-3), (0.6e-3, 0.6e-3)):
+        s = runs[key]
+        assert s["state"] == "TRACKING" and s["fault"] == "NONE" and s["cycles"] == 2000
+        assert s["max_abs_current_a"] < 0.3 * lim                       # far from saturation
+        assert s["max_abs_error_m"] <= 2.0 * ref["max_abs_error_m"]
+        assert s["rms_error_m"] <= 2.0 * ref["rms_error_m"]
+    for s in (runs[0.6e-3, 0.0], twice):
+        assert s["max_abs_current_a"] == pytest.approx(lim)           # saturated
+        assert s["state"] == "SAFE" or s["max_abs_error_m"] > 5.0 * ref["max_abs_error_m"]
 
 
 @pytest.fixture(scope="module")

@@ -15,10 +15,15 @@ CONTRACT = load_contract()
 PERIOD_NS = 1_000_000
 
 
-def make_core(**supervisor) -> ControlCycle:
+def make_core(delay_compensation_s: float | None = None, **supervisor) -> ControlCycle:
+    """The shipped config/daemon.yaml with auto-enable (``delay_compensation_s``: None = the file's)."""
     cfg = load_daemon_config("config/daemon.yaml")
     sup = dataclasses.replace(cfg.supervisor, **{"auto_enable": True, **supervisor})
-    return ControlCycle(dataclasses.replace(cfg, supervisor=sup), CONTRACT)
+    cfg = dataclasses.replace(cfg, supervisor=sup)
+    if delay_compensation_s is not None:
+        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, params=dataclasses.replace(
+            cfg.controller.params, delay_compensation_s=delay_compensation_s)))
+    return ControlCycle(cfg, CONTRACT)
 
 
 class Rig:
@@ -300,8 +305,26 @@ def test_velocity_source_estimator_ignores_the_encoder_velocity():
     assert enc_core.velocity_mps == pytest.approx(0.3, abs=2e-5)
 
 
-def test_config_defaults_equal_the_shipped_file():
-    assert load_daemon_config("config/daemon.yaml") == DaemonConfig()
+def test_config_defaults_equal_the_shipped_file_but_for_the_rigs_delay_compensation():
+    """Every value of config/daemon.yaml is the code default except the one that describes the
+    rig: the sample -> command-applied delay the law predicts over (code default 0 = off, right
+    for lockstep against an emulator without command_delay_s; the rig file: 0.5 ms)."""
+    shipped = load_daemon_config("config/daemon.yaml")
+    assert DaemonConfig().controller.params.delay_compensation_s == 0.0
+    assert shipped.controller.params.delay_compensation_s == 0.5e-3
+    assert shipped.loop.timing == "realtime"
+    ctl = shipped.controller
+    assert dataclasses.replace(shipped, controller=dataclasses.replace(ctl, params=dataclasses.replace(
+        ctl.params, delay_compensation_s=0.0))) == DaemonConfig()
+    demo = load_daemon_config("config/demo.yaml")
+    assert demo.loop.timing == "lockstep" and demo.controller.params.delay_compensation_s == 0.0
+
+
+def test_delay_compensation_must_be_shorter_than_the_period():
+    from hydrarc.config import ConfigError, from_mapping
+
+    with pytest.raises(ConfigError, match="controller.params.delay_compensation_s: must be < loop.period_s"):
+        from_mapping(DaemonConfig, {"controller": {"params": {"delay_compensation_s": 1.0e-3}}})
 
 
 def test_switching_the_trajectory_while_tracking_keeps_the_reference_continuous():
@@ -419,3 +442,81 @@ def test_snapshot_attributes_describe_the_last_cycle():
     assert core.law_ran and core.fresh_bits == 3 and core.p1_pa == pytest.approx(5.17e6) and not core.pressure_fault
     run_cycle(core, rig, 10, encoder=False)
     assert not core.law_ran and core.fresh_bits == 2 + 4
+
+
+# ---------------------------------------------------------------- transport-delay compensation
+
+
+def _reference_spool(core: ControlCycle, delay_s: float, cycles: int, rig: Rig, **kw):
+    """Run ``cycles`` cycles; per cycle (the core's spool estimate, the one of an independent
+    SpoolEstimator fed the currents actually sent: u[k-2] until t_{k-1} + delay, then u[k-1])."""
+    from hydrarc.daemon.estimation import SpoolEstimator
+
+    ref = SpoolEstimator(core.cfg.sensors.spool)
+    sent = [0.0, 0.0]  # u[k-2], u[k-1]
+    out = []
+    for k in range(cycles):
+        run_cycle(core, rig, k, encoder=not 60 <= k < 62, **kw)  # two held cycles while tracking
+        t = k * 1e-3
+        if delay_s > 0.0 and k > 0:
+            ref.update((k - 1) * 1e-3 + delay_s, sent[0])
+        xv = ref.update(t, sent[1], 0.0 if core.fresh_bits & 4 else None)
+        out.append((core.spool_m, xv))
+        sent = [sent[1], core.current_a]
+    return out
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.5e-3])
+def test_spool_estimator_switches_each_command_the_compensated_delay_after_its_sample(delay_s):
+    """x4 must be the spool *at* the sample (the predictor moves it d ahead itself): the model
+    switches u[k-2] -> u[k-1] at t_{k-1} + d_c. With d_c = 0: one update per cycle on u[k-1], the
+    estimator of before the compensation existed, bit for bit."""
+    core, rig = make_core(delay_s), Rig()
+    rig.position_m = 0.0
+    pairs = _reference_spool(core, delay_s, 120, rig)
+    assert core.supervisor.state == DaemonState.TRACKING and core.held_cycles == 2
+    assert max(abs(a) for a, _ in pairs) > 1e-7          # the law drove the spool: a real comparison
+    assert all(a == b for a, b in pairs)
+
+
+def test_without_delay_compensation_the_command_stream_ignores_the_applied_current_note():
+    """d_c = 0: telling the law what was applied changes nothing (only the predictor uses it), so
+    with the one-step estimator (previous test) the command stream is the old one bit for bit."""
+    a, b = make_core(0.0), make_core(0.0)
+    b.controller.note_applied_current = lambda current_a: None  # type: ignore[method-assign]
+    sa, sb = _scripted_stream(a, Rig()), _scripted_stream(b, Rig())
+    assert a.tracking_cycles > 300 and sa == sb
+
+
+def test_delay_predictor_integrates_the_current_really_sent():
+    """The predictor's u[k-1] is the current sent in the previous cycle -- 0 A before Enable and at
+    the engagement, the held current over a lost sample, after SAFE and RESET 0 A again -- not the
+    law's last output."""
+    core, rig = make_core(0.5e-3), Rig()
+    seen: list[float] = []
+
+    class Spy:  # the law's predictor, recording the current it is given
+        def __init__(self, inner) -> None:  # noqa: ANN001
+            self.inner, self.delay_s = inner, inner.delay_s
+
+        def predict(self, x1, x2, x3, x4, theta_hat, previous_current_a):  # noqa: ANN001, ANN201
+            seen.append(previous_current_a)
+            return self.inner.predict(x1, x2, x3, x4, theta_hat, previous_current_a)
+
+    core.controller._predictor = Spy(core.controller._predictor)
+    # the shell's clamp below the law's own saturation: the current sent differs from the law's
+    core._current_limit_a = 0.02
+    sent: list[float] = []
+    expected: list[float] = []
+    for k in range(260):
+        rig.position_m = 1e-4 * math.sin(0.02 * k)
+        frames = [rig.encoder(), rig.pressure(), rig.status(), rig.operator(OperatorCommand.RESET)] if k == 200 else None
+        n = len(seen)
+        run_cycle(core, rig, k, frames, encoder=not (100 <= k < 102 or 150 <= k < 158))
+        if len(seen) > n:
+            expected.append(sent[-1] if sent else 0.0)
+        sent.append(core.current_a)
+    assert core.held_cycles >= 2 and core.supervisor.commands_accepted == 1
+    assert core.supervisor.state == DaemonState.TRACKING and len(seen) > 150
+    assert seen == expected
+    assert any(a != 0.0 for a in seen) and max(abs(a) for a in seen) == 0.02   # clamped values seen
