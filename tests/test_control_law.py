@@ -10,7 +10,9 @@ import pytest
 
 from hydrarc.daemon.control import ControllerParams, LawPlantConstants, make_controller, smooth_projection
 
-VECTORS = Path(__file__).resolve().parents[1] / ".." / "shared" / "design" / "arc-test-vectors.json"
+# A copy of ../shared/design/arc-test-vectors.json (the specification's reference vectors),
+# kept in the repository so that the test does not depend on a folder beside the clone.
+VECTORS = Path(__file__).resolve().parent / "data" / "arc-test-vectors.json"
 SET_NAMES = {"paper": "paper", "R1k": "r1k"}
 OUTPUT_FIELDS = {"K2": "k2", "K3": "k3", "K4": "k4", "u": "u_a", "dalpha3_dx1_dx2_dx3": "dalpha3_dx"}
 
