@@ -58,6 +58,8 @@ def configs(velocity_source: str) -> tuple[DaemonConfig, object]:
     data.setdefault("loop", {})["timing"] = "lockstep"
     data.setdefault("sensors", {})["velocity_source"] = velocity_source
     data["realtime"] = {}
+    # lockstep against an emulator that applies commands at the sample instant: no delay to predict
+    data.setdefault("controller", {}).setdefault("params", {})["delay_compensation_s"] = 0.0
     dcfg = from_mapping(DaemonConfig, data)
     ecfg = load_emulator_config(os.path.join(REPO, "config", "emulator.yaml"), interface="virtual",
                                 channel="profile", timing="lockstep")

@@ -102,6 +102,9 @@ def write_configs(out: Path, interface: str, channel: str, args, daemon_cpu: int
     d.setdefault("sensors", {})["velocity_source"] = args.velocity_source
     d.setdefault("controller", {})["law"] = args.controller
     d.setdefault("trajectory", {})["name"] = args.trajectory
+    # Over udp_multicast/vcan0 there is no wire time: the delay is compute + the IPC hop, measured
+    # here at p50 ~0.35-0.48 ms (benchmarks/README.md). --delay-compensation sets the prediction.
+    d.setdefault("controller", {}).setdefault("params", {})["delay_compensation_s"] = args.delay_compensation_s
     d["dbc"] = None  # the packaged dbc/hydrarc.dbc
     if args.sample_window_s is not None:
         d["loop"]["sample_window_s"] = args.sample_window_s
@@ -535,6 +538,8 @@ def main() -> int:
                     help="lockstep: the plant advances one period per SYNC and applies VALVE_CMD before the "
                          "next one, so transport latency cannot destabilise the loop (the daemon stays realtime)")
     ap.add_argument("--sample-window-s", type=float, default=None, help="override loop.sample_window_s")
+    ap.add_argument("--delay-compensation-s", type=float, default=0.4e-3,
+                    help="controller.params.delay_compensation_s for the run [s] (default 0.4e-3)")
     ap.add_argument("--skip-controller-step", action="store_true")
     ap.add_argument("--out", help="folder for configs, logs, records (default: a new temp folder)")
     args = ap.parse_args()

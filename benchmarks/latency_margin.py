@@ -38,6 +38,8 @@ def run(delay_ns: int, seconds: float, controller: str, trajectory: str, channel
     data.setdefault("controller", {})["law"] = controller
     data.setdefault("trajectory", {})["name"] = trajectory
     data["realtime"] = {}
+    # the sweep measures the uncompensated law's margin (config/daemon.yaml predicts 0.5 ms)
+    data.setdefault("controller", {}).setdefault("params", {})["delay_compensation_s"] = 0.0
     dcfg = from_mapping(DaemonConfig, data)
     ecfg = load_emulator_config(os.path.join(REPO, "config", "emulator.yaml"), interface="virtual",
                                 channel=channel, timing="realtime")
