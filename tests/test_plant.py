@@ -206,7 +206,8 @@ def test_pressures_stay_in_range(plant_cls):
         lo, hi = min(lo, o.p1_pa, o.p2_pa), max(hi, o.p1_pa, o.p2_pa)
     assert lo >= p.vapour_pa
     # decelerating 100 kg at ~0.7 m/s by closing the meter-out land compresses the small
-    # chamber above Ps (no relief valve is modelled): bounded by the kinetic energy, ~2.6 Ps here
+    # chamber above Ps: bounded by the kinetic energy (2.6 Ps without relief valves), by the
+    # relief valves at 1.2 Ps + override now (test_plant_low_pressure.py)
     assert hi < 3 * p.supply_pa
     s = plant.initial_state()
     for k in range(1000):
@@ -239,7 +240,9 @@ def test_closed_valve_is_passive(plant_cls):
 @pytest.mark.parametrize("plant_cls", PLANTS)
 def test_integrator_error_against_a_ten_times_finer_step(plant_cls):
     """Sine current with a 196 N force step (the paper's scenario b levels), 1 s: the default
-    sub-step (0.5 ms) against 50 us. Measured: 0.81 nm position, 1.05e-7 m/s, 3.7 Pa."""
+    sub-step (0.5 ms) against 50 us. Measured: two-chamber 0.27 nm position, 6.9e-8 m/s, 2.2 Pa
+    (0.81 nm, 1.05e-7 m/s, 3.7 Pa before the cavitation/null-leak model), paper 0.81 nm, 1.04e-7
+    m/s, 3.6 Pa."""
     coarse = plant_cls()
     fine = plant_cls(dataclasses.replace(coarse.params, max_substep_s=coarse.params.max_substep_s / 10))
     sc, sf = coarse.initial_state(), fine.initial_state()
@@ -263,8 +266,8 @@ def test_integrator_error_against_a_ten_times_finer_step(plant_cls):
 def test_end_stop_impact_and_stall_against_a_ten_times_finer_step(plant_cls):
     """Full current into the stop (impact at ~1 m/s), 55 ms stalled there with the valve wide
     open (the stiff case: ROS2 steps), then driven away. Fixed steps place the impact within a
-    sub-step: measured 0.13 mm / 0.03 m/s right after the impact, a 20 um position offset
-    that remains; the velocity afterwards agrees to 2e-8 m/s."""
+    sub-step: measured 0.13 mm / 0.03 m/s right after the impact, 7 um while stalled; the
+    velocity afterwards agrees to 2e-8 m/s."""
     coarse = plant_cls()
     fine = plant_cls(dataclasses.replace(coarse.params, max_substep_s=coarse.params.max_substep_s / 10))
     sc, sf = coarse.initial_state(0.1), fine.initial_state(0.1)

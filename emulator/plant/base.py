@@ -50,7 +50,11 @@ class PlantBase:
     ``self._deriv(state, current_a, force_n) -> state rates``, ``self._rate_bound(state) ->
     (lambda_mech, lambda_p) [1/s]``, ``self._limit(state) -> state`` (floors, spool stroke) and
     ``self._scale`` (typical magnitude of each state component, for the Jacobian's
-    finite-difference increments).
+    finite-difference increments), and optionally ``self._knee_step(state, rates) -> h [s]``:
+    the time until the state crosses a kink of the model at the current rates (``inf``: none
+    ahead). A stiff (ROS2) step ends there: its Jacobian is taken at the start of the step, and
+    across a kink where the model goes from insensitive to stiff (a cavity that closes under
+    the flow of a wide-open land) a Jacobian from the wrong side makes the step overshoot.
     """
 
     params: PlantParams
@@ -58,6 +62,7 @@ class PlantBase:
     _rate_bound: Callable[[State], tuple[float, float]]
     _limit: Callable[[State], State]
     _scale: State
+    _knee_step: Callable[[State, State], float] | None = None
 
     def __init__(self, params: PlantParams | None = None) -> None:
         self.params = params if params is not None else PlantParams()
@@ -95,7 +100,14 @@ class PlantBase:
             h = left_s / n if n > 1 else left_s
             left_s = left_s - h if n > 1 else 0.0
             if stiff:
-                state = limit(self._ros2(state, current_a, force_n, h))
+                f0 = deriv(state, current_a, force_n)
+                knee_step = self._knee_step
+                if knee_step is not None:  # end the step where a cavity closes (see class doc)
+                    h_knee = knee_step(state, f0)
+                    if h_knee < h:
+                        left_s += h - h_knee
+                        h = h_knee
+                state = limit(self._ros2(state, current_a, force_n, h, f0))
                 continue
             # classical RK4 (explicit tuples: faster than numpy for 4-5 scalars)
             k1 = deriv(state, current_a, force_n)
@@ -108,11 +120,11 @@ class PlantBase:
                                  for s, a, b, c, d in zip(state, k1, k2, k3, k4)]))
         return state
 
-    def _ros2(self, y: State, current_a: float, force_n: float, h: float) -> State:
+    def _ros2(self, y: State, current_a: float, force_n: float, h: float, f0: State) -> State:
         """One ROS2 step: ``W k1 = f(y)``, ``W k2 = f(y + h k1) - 2 k1``,
-        ``y+ = y + h (3 k1 + k2)/2``, ``W = I - gamma h J``, ``gamma = 1 + 1/sqrt(2)``."""
+        ``y+ = y + h (3 k1 + k2)/2``, ``W = I - gamma h J``, ``gamma = 1 + 1/sqrt(2)``
+        (``f0 = f(y)``)."""
         deriv = self._deriv
-        f0 = deriv(y, current_a, force_n)
         n = len(y)
         gh = _ROS2_GAMMA * h
         # W = I - gamma h J, J by forward differences (column j)

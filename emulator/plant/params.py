@@ -31,6 +31,12 @@ PAPER_COMPRESSIBILITY_N_PER_M5 = 4.52e13
 _BULK_MODULUS_PA = 1.5e9
 #: Chamber + hose volume at mid-stroke [m^3] so that 4 beta_e/(V01 + V02) = 4.52e13.
 _VOLUME_MID_M3 = 2.0 * _BULK_MODULUS_PA / PAPER_COMPRESSIBILITY_N_PER_M5
+_SUPPLY_PA = 10_342_500.0
+#: Relief cracking at 1.2 Ps: shut through the whole working range (a stalled axis holds one
+#: chamber at Ps), open before the daemon's 13.5 MPa pressure limit (docs/emulator.md).
+_RELIEF_PA = 1.2 * _SUPPLY_PA
+#: 1 MPa override at the servovalve's rated flow Kv i_max Cd w/sqrt(rho) sqrt(Ps) = 21.4 l/min.
+_RELIEF_GAIN_M5_PER_NS = 3.42e-5 * 0.0324 * 0.1 * _SUPPLY_PA ** 0.5 / 1.0e6
 
 
 @dataclass(frozen=True)
@@ -67,9 +73,20 @@ class PlantParams:
                                 doc="Cd w / sqrt(rho) [m^2/sqrt(kg/m^3)]: QL = coeff xv sqrt(Ps - sgn(xv) PL)")
     orifice_transition_pa: float = spec(5.0e4, gt=0.0,
                                         doc="pressure drop below which the orifice law is regularised [Pa]")
-    supply_pa: float = spec(10_342_500.0, gt=0.0, doc="supply pressure Ps [Pa]")
+    supply_pa: float = spec(_SUPPLY_PA, gt=0.0, doc="supply pressure Ps [Pa]")
     tank_pa: float = spec(0.0, doc="return-line pressure [Pa]")
     vapour_pa: float = spec(-9.8e4, doc="floor of the chamber pressures (vapour pressure, gauge) [Pa]")
+    # low pressure, relief, null leakage (two-chamber model; docs/emulator.md "Low pressure ...")
+    cavitation_pa: float = spec(-5.0e4, doc="below this the oil releases air/vapour: beta falls linearly "
+                                         "from bulk_modulus_pa to 0 at vapour_pa, the cavity volume is kept [Pa]")
+    relief_pa: float = spec(_RELIEF_PA, doc="cracking pressure of the port relief valves, chamber -> tank "
+                                            "(1.2 Ps) [Pa]")
+    relief_gain_m5_per_ns: float = spec(_RELIEF_GAIN_M5_PER_NS, ge=0.0,
+                                        doc="relief flow per Pa above cracking [m^5/(N s)]: 1 MPa override "
+                                            "at the valve's rated flow; 0: no relief valves")
+    null_underlap_m: float = spec(1.0e-5, ge=0.0,
+                                  doc="servovalve null leakage as an equivalent underlap delta [m]: each land "
+                                      "open by (delta/2) exp(-|xv|/delta); 0: leak-free (the paper's valve)")
     # servovalve, eq. (4)
     valve_gain_m_per_a: float = spec(0.0324, gt=0.0, doc="Kv [m/A]")
     valve_time_constant_s: float = spec(0.00636, gt=0.0, doc="tau_v [s]")
@@ -89,6 +106,10 @@ class PlantParams:
             raise ValueError("volume_2_mid_m3: chamber 2 would empty before the end stop at position_max_m")
         if not self.vapour_pa < self.tank_pa < self.supply_pa:
             raise ValueError("vapour_pa < tank_pa < supply_pa is required")
+        if not self.vapour_pa < self.cavitation_pa:
+            raise ValueError("cavitation_pa: must be above vapour_pa")
+        if not self.relief_pa > self.tank_pa:
+            raise ValueError("relief_pa: must be above tank_pa")
 
     @property
     def total_volume_m3(self) -> float:

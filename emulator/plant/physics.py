@@ -12,6 +12,11 @@ __all__ = [
     "orifice_flow_shape",
     "orifice_flow_shape_slope",
     "valve_flows",
+    "null_leak_opening",
+    "NULL_LEAK_FADE",
+    "relief_flow",
+    "chamber_pressure",
+    "liquid_pressure",
     "friction_force",
     "end_stop_force",
     "spool_rate",
@@ -19,6 +24,10 @@ __all__ = [
 ]
 
 _SQRT2 = math.sqrt(2.0)
+
+#: The null-leak opening ``(delta/2) exp(-|xv|/delta)`` is dropped beyond ``|xv| = NULL_LEAK_FADE
+#: delta``: there it is 2e-9 of its value at null and 5e-11 of the open land's opening.
+NULL_LEAK_FADE = 20.0
 
 
 def clamp(value: float, low: float, high: float) -> float:
@@ -45,8 +54,25 @@ def orifice_flow_shape_slope(dp_pa: float, transition_pa: float) -> float:
     return _SQRT2 * (0.5 * dp_pa * dp_pa + transition_pa * transition_pa) * s ** -1.25
 
 
+def null_leak_opening(spool_m: float, null_underlap_m: float) -> float:
+    """Leak opening [m] that each land of the valve has besides its geometric opening.
+
+    ``(delta/2) exp(-|xv|/delta)`` with ``delta = null_underlap_m``: at null every land of the
+    critically lapped spool passes the radial-clearance leak of an opening ``delta/2``; it fades
+    within a few ``delta`` as the lands overlap. The land opened by the spool then has
+    ``max(xv, 0) + leak``, the overlapped one ``leak``: both openings are C^1 in ``xv`` (slope
+    1/2 at null), their difference is exactly ``xv``. 0 beyond ``|xv| = NULL_LEAK_FADE delta``
+    or with ``delta = 0``.
+    """
+    if not null_underlap_m:
+        return 0.0
+    r = abs(spool_m) / null_underlap_m
+    return 0.5 * null_underlap_m * math.exp(-r) if r < NULL_LEAK_FADE else 0.0
+
+
 def valve_flows(spool_m: float, p1_pa: float, p2_pa: float, supply_pa: float, tank_pa: float,
-                orifice_coeff: float, transition_pa: float) -> tuple[float, float]:
+                orifice_coeff: float, transition_pa: float,
+                null_underlap_m: float = 0.0) -> tuple[float, float]:
     """Flows into chamber 1 and into chamber 2 [m^3/s] through a critically lapped 4-land spool.
 
     ``xv > 0`` opens P->A (supply to chamber 1) and B->T (chamber 2 to tank) by ``xv``;
@@ -54,7 +80,21 @@ def valve_flows(spool_m: float, p1_pa: float, p2_pa: float, supply_pa: float, ta
     ``coeff * opening * g(upstream - downstream)`` (:func:`orifice_flow_shape`), with the sign of
     its pressure drop. With ``P1 = (Ps + PL)/2``, ``P2 = (Ps - PL)/2`` and tank 0 this gives the
     paper's eq. (3): ``q1 = -q2 = coeff xv sqrt(Ps - sgn(xv) PL)``.
+
+    ``null_underlap_m = delta > 0`` adds the valve's null leakage: every land gets the extra
+    opening :func:`null_leak_opening` (P->A->T and P->B->T leak ``coeff delta sqrt(Ps - Pt)`` in
+    all at null with both chambers at ``(Ps + Pt)/2``, which is where a closed valve leaves them).
+    Beyond ``|xv| = NULL_LEAK_FADE delta`` the result is the leak-free one bit for bit.
     """
+    if null_underlap_m:
+        leak = null_leak_opening(spool_m, null_underlap_m)
+        if leak:
+            kp = orifice_coeff * ((spool_m if spool_m > 0.0 else 0.0) + leak)  # P->A, B->T
+            km = orifice_coeff * ((-spool_m if spool_m < 0.0 else 0.0) + leak)  # A->T, P->B
+            return (kp * orifice_flow_shape(supply_pa - p1_pa, transition_pa)
+                    - km * orifice_flow_shape(p1_pa - tank_pa, transition_pa),
+                    km * orifice_flow_shape(supply_pa - p2_pa, transition_pa)
+                    - kp * orifice_flow_shape(p2_pa - tank_pa, transition_pa))
     if spool_m >= 0.0:
         k = orifice_coeff * spool_m
         return (k * orifice_flow_shape(supply_pa - p1_pa, transition_pa),
@@ -62,6 +102,48 @@ def valve_flows(spool_m: float, p1_pa: float, p2_pa: float, supply_pa: float, ta
     k = -orifice_coeff * spool_m
     return (-k * orifice_flow_shape(p1_pa - tank_pa, transition_pa),
             k * orifice_flow_shape(supply_pa - p2_pa, transition_pa))
+
+
+def relief_flow(pressure_pa: float, cracking_pa: float, gain_m5_per_ns: float) -> float:
+    """Flow out of a chamber through its port relief valve to tank [m^3/s].
+
+    A direct-acting relief valve: closed below ``cracking_pa``, above it the flow grows linearly
+    with the pressure, ``q = G (p - p_crack)``, so its pressure override at a flow ``q`` is
+    ``q / G``. (The tank pressure is far below the cracking pressure: its back pressure is
+    neglected.)
+    """
+    return gain_m5_per_ns * (pressure_pa - cracking_pa) if pressure_pa > cracking_pa else 0.0
+
+
+def chamber_pressure(liquid_pa: float, vapour_pa: float, cavitation_pa: float) -> float:
+    """The chamber pressure [Pa] from its liquid-equivalent pressure ``p~`` [Pa].
+
+    ``p~ = p_c + beta_e ln(L / V)`` measures the oil content ``L`` (liquid volume at
+    ``p_c = cavitation_pa``) of a chamber of volume ``V``: above ``p_c`` it *is* the pressure
+    (the linear-compressibility model, eq. 2); below, the oil no longer fills the chamber and
+    the pressure follows
+
+        p = p_v + (p_c - p_v) exp((p~ - p_c)/(p_c - p_v))        (C^1 at p_c, -> p_v)
+
+    i.e. the effective bulk modulus of the oil/released-air/vapour mix falls linearly,
+    ``beta(p) = beta_e (p - p_v)/(p_c - p_v)``, to 0 at the vapour pressure ``p_v``. The cavity
+    volume is ``V (1 - L/V)``: kept in ``p~``, it must be refilled before the pressure rises
+    again, so the bounces of a closed chamber conserve the oil.
+    """
+    if liquid_pa >= cavitation_pa:
+        return liquid_pa
+    span = cavitation_pa - vapour_pa
+    return vapour_pa + span * math.exp((liquid_pa - cavitation_pa) / span)
+
+
+def liquid_pressure(pressure_pa: float, vapour_pa: float, cavitation_pa: float) -> float:
+    """Inverse of :func:`chamber_pressure` for ``pressure_pa > vapour_pa`` [Pa]."""
+    if pressure_pa >= cavitation_pa:
+        return pressure_pa
+    if pressure_pa <= vapour_pa:
+        raise ValueError(f"pressure_pa {pressure_pa!r} must be above vapour_pa {vapour_pa!r}")
+    span = cavitation_pa - vapour_pa
+    return cavitation_pa + span * math.log((pressure_pa - vapour_pa) / span)
 
 
 def friction_force(velocity_mps: float, viscous_n_per_mps: float, coulomb_n: float,

@@ -14,6 +14,12 @@ pressures (``QL = (Q1 - Q2)/2``, identical to (3) for tank pressure 0, regularis
 pressure drop in the same way). Friction, end stops and the spool are the shared functions.
 ``PL`` is held within the range where ``P1, P2 >= vapour_pa`` (never active in the paper's
 scenarios).
+
+Of the manifold and valve extras of the two-chamber model only the port relief valves apply
+(``QL`` loses ``(Qr(P1) - Qr(P2))/2``); with ``P1, P2 <= Ps - vapour_pa`` here they never open at
+the default setting 1.2 Ps, so the default trajectory is the paper's bit for bit. The null
+leakage (``null_underlap_m``) is not used: eq. (3) is the paper's critically lapped valve. The
+cavitation model is not needed: ``P1 + P2 = Ps`` holds by construction, nothing can pump it.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import math
 
 from .base import PlantBase, State
 from .params import PlantOutputs, PlantParams
-from .physics import end_stop_force, friction_force, orifice_flow_shape_slope, spool_rate, valve_flows
+from .physics import end_stop_force, friction_force, orifice_flow_shape_slope, relief_flow, spool_rate, valve_flows
 
 __all__ = ["PaperReducedPlant"]
 
@@ -42,6 +48,9 @@ class PaperReducedPlant(PlantBase):
         inv_m = 1.0 / m
         pl_max = ps - 2.0 * pv  # P2 = (Ps - PL)/2 >= pv
         pl_min = 2.0 * pv - ps  # P1 = (Ps + PL)/2 >= pv
+        crack, g_relief = p.relief_pa, p.relief_gain_m5_per_ns
+        # a relief valve opens where P1 > crack (PL > 2 crack - Ps) or P2 > crack (PL < Ps - 2 crack)
+        pl_relief_1, pl_relief_2 = (2.0 * crack - ps, ps - 2.0 * crack) if g_relief else (math.inf, -math.inf)
         hyd_rate = math.sqrt(comp * a * a / m)
         friction_rate = (b + (fc + fs) / vc) / m
         stop_rate = math.sqrt(k_stop / m) + c_stop / m
@@ -51,6 +60,9 @@ class PaperReducedPlant(PlantBase):
         def deriv(s: State, current_a: float, force_n: float) -> State:
             x, v, pl, xv = s
             q1, q2 = valve_flows(xv, 0.5 * (ps + pl), 0.5 * (ps - pl), ps, pt, kq, p_t)
+            if pl > pl_relief_1 or pl < pl_relief_2:
+                q1 -= relief_flow(0.5 * (ps + pl), crack, g_relief)
+                q2 -= relief_flow(0.5 * (ps - pl), crack, g_relief)
             dpl = comp * (0.5 * (q1 - q2) - a * v - ctm * pl)
             if (pl >= pl_max and dpl > 0.0) or (pl <= pl_min and dpl < 0.0):
                 dpl = 0.0
@@ -66,7 +78,10 @@ class PaperReducedPlant(PlantBase):
             lam = hyd_rate + friction_rate + spool_rate_bound
             if x < x_lo or x > x_hi:
                 lam += stop_rate
-            return lam, comp * (0.5 * kq * abs(xv) * orifice_flow_shape_slope(dp - pt, p_t) + ctm)
+            lam_p = comp * (0.5 * kq * abs(xv) * orifice_flow_shape_slope(dp - pt, p_t) + ctm)
+            if pl > pl_relief_1 or pl < pl_relief_2:
+                lam_p += comp * 0.25 * g_relief  # dQL/dPL of one open relief valve
+            return lam, lam_p
 
         def limit(s: State) -> State:
             x, v, pl, xv = s
