@@ -30,6 +30,10 @@ plant:                          # paper section-4 values; beta_e and volumes: do
   current_max_a: 0.1
   position_min_m: -0.175
   position_max_m: 0.175
+  vapour_pa: -9.8e+4            # gauge floor of the chamber pressures
+  cavitation_pa: -5.0e+4        # below it the oil releases air/vapour; oil mass is conserved
+  relief_pa: 12411000.0         # port relief valves to tank, cracking at 1.2 Ps
+  null_underlap_m: 1.0e-5       # servovalve null leakage (equivalent underlap); 0: leak-free
 
 sensors:
   seed: 0
