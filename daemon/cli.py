@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Sequence
 
 from hydrarc.canbus import BusOpenError, open_bus
+from hydrarc.cli import CommandLineError, OneLineArgumentParser
 from hydrarc.config import ConfigError
 
 __all__ = ["main", "build_parser", "PROG"]
@@ -44,15 +45,6 @@ __all__ = ["main", "build_parser", "PROG"]
 PROG = "hydrarcd"
 
 
-class _CommandLineError(ValueError):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse whose errors are one line (no usage block), exit status 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise _CommandLineError(message)
 
 
 def _seconds(text: str) -> float:
@@ -66,7 +58,7 @@ def _seconds(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description="ARC(d) controller daemon of the hydrarc servo axis (CAN bus).")
+    p = OneLineArgumentParser(prog=PROG, description="ARC(d) controller daemon of the hydrarc servo axis (CAN bus).")
     p.add_argument("--config", required=True, help="daemon YAML (config/daemon.yaml)")
     p.add_argument("--interface", help="python-can interface (overrides bus.interface)")
     p.add_argument("--channel", help="CAN channel (overrides bus.channel)")
@@ -117,7 +109,7 @@ def _main(argv: Sequence[str] | None) -> int:
             if path is not None and not Path(path).parent.is_dir():
                 raise ConfigError(f"{option}: folder does not exist: {Path(path).parent}")
         core.warm_up()  # first law calls, engagement: here, not in the first tracking cycles
-    except (_CommandLineError, ConfigError, ContractError) as exc:
+    except (CommandLineError, ConfigError, ContractError) as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     except ValueError as exc:  # a component refused the (valid-looking) config

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from hydrarc.canbus import BusConfig
-from hydrarc.config import ConfigError, from_mapping, load_yaml, spec
+from hydrarc.config import ConfigError, from_mapping, load_yaml, resolve_config_file, spec
 from hydrarc.daemon.control import CONTROLLER_NAMES, ControllerParams
 from hydrarc.daemon.estimation import SpoolEstimatorParams, VelocityObserverParams
 from hydrarc.daemon.service.rt import RealtimeConfig
@@ -240,13 +240,8 @@ def _check_interface(interface: str, where: str) -> None:
 
 def resolve_dbc_path(cfg: DaemonConfig, config_path: str | Path | None) -> Path | None:
     """The DBC file to load (None: the packaged ``hydrarc.dbc``); :class:`ConfigError` naming
-    ``dbc`` if the file does not exist."""
-    if cfg.dbc is None:
-        return None
-    p = Path(cfg.dbc)
-    if not p.is_absolute() and config_path is not None:
-        p = Path(config_path).parent / p
-    if not p.is_file():
-        prefix = f"{config_path}: " if config_path is not None else ""
-        raise ConfigError(f"{prefix}dbc: file not found: {p}")
-    return p
+    the config file and ``dbc`` if the file does not exist."""
+    try:
+        return resolve_config_file(cfg.dbc, config_path, "dbc")
+    except ConfigError as exc:
+        raise ConfigError(f"{config_path}: {exc}" if config_path is not None else str(exc)) from None

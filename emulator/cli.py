@@ -20,6 +20,7 @@ import sys
 from typing import Sequence
 
 from hydrarc.canbus import BusOpenError, open_bus
+from hydrarc.cli import CommandLineError, OneLineArgumentParser
 from hydrarc.config import ConfigError
 
 __all__ = ["main"]
@@ -27,19 +28,10 @@ __all__ = ["main"]
 PROG = "hydrarc-emulator"
 
 
-class _CommandLineError(ValueError):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse whose errors are one line (no usage block) and exit status 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise _CommandLineError(message)
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description="Hardware-in-the-loop emulator of the hydrarc servo axis.")
+    p = OneLineArgumentParser(prog=PROG, description="Hardware-in-the-loop emulator of the hydrarc servo axis.")
     p.add_argument("--config", required=True, help="emulator YAML (config/emulator.yaml)")
     p.add_argument("--interface", help="python-can interface (overrides bus.interface)")
     p.add_argument("--channel", help="CAN channel (overrides bus.channel)")
@@ -59,7 +51,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = load_emulator_config(args.config, interface=args.interface, channel=args.channel,
                                    timing=args.timing)
         contract = load_contract(resolve_dbc_path(cfg, args.config))
-    except (_CommandLineError, ConfigError, ContractError) as exc:
+    except (CommandLineError, ConfigError, ContractError) as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
 

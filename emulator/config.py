@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Literal
 
 from hydrarc.canbus import BusConfig
-from hydrarc.config import ConfigError, from_mapping, load_yaml, spec
+from hydrarc.config import ConfigError, from_mapping, load_yaml, resolve_config_file, spec
 
 from .plant.params import PlantParams
 from .scenario import ScenarioConfig
@@ -70,14 +70,7 @@ class EmulatorConfig:
 def resolve_dbc_path(cfg: EmulatorConfig, config_path: str | Path | None) -> Path | None:
     """The DBC file to load (None: the packaged ``hydrarc.dbc``); raises :class:`ConfigError`
     naming ``dbc`` if the file does not exist."""
-    if cfg.dbc is None:
-        return None
-    path = Path(cfg.dbc)
-    if not path.is_absolute() and config_path is not None:
-        path = Path(config_path).parent / path
-    if not path.is_file():
-        raise ConfigError(f"dbc: file not found: {path}")
-    return path
+    return resolve_config_file(cfg.dbc, config_path, "dbc")
 
 
 def load_emulator_config(path: str | Path, *, interface: str | None = None, channel: str | None = None,

@@ -33,7 +33,7 @@ import yaml
 
 T = TypeVar("T")
 
-__all__ = ["ConfigError", "spec", "from_mapping", "load_yaml", "load_config"]
+__all__ = ["ConfigError", "spec", "from_mapping", "load_yaml", "load_config", "resolve_config_file"]
 
 
 class ConfigError(ValueError):
@@ -190,3 +190,19 @@ def load_config(cls: type[T], path: str | Path) -> T:
         return from_mapping(cls, data)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+
+
+def resolve_config_file(value: str | None, config_path: str | Path | None, key: str) -> Path | None:
+    """A file named by a config key: relative paths are relative to the config file's folder.
+
+    None stays None (the caller's default). Raises :class:`ConfigError` ``<key>: file not found:
+    <path>`` when the file does not exist.
+    """
+    if value is None:
+        return None
+    path = Path(value)
+    if not path.is_absolute() and config_path is not None:
+        path = Path(config_path).parent / path
+    if not path.is_file():
+        raise ConfigError(f"{key}: file not found: {path}")
+    return path

@@ -28,6 +28,7 @@ import math
 import sys
 from typing import NoReturn, Sequence
 
+from hydrarc.cli import CommandLineError, OneLineArgumentParser
 from hydrarc.config import ConfigError, load_config
 
 from .runner import SCENARIOS, SimConfig, simulate, summarize
@@ -37,14 +38,8 @@ __all__ = ["main", "build_parser"]
 CONTROLLERS = ("arcd", "arcs", "drc", "baseline")
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        sys.stderr.write(f"hydrarc-sim: {message}\n")
-        raise SystemExit(2)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="hydrarc-sim", description="Offline closed loop of the paper's section-4 scenarios.")
+    p = OneLineArgumentParser(prog="hydrarc-sim", description="Offline closed loop of the paper's section-4 scenarios.")
     p.add_argument("--scenario", required=True, choices=(*SCENARIOS, "all"))
     p.add_argument("--controller", required=True, choices=(*CONTROLLERS, "all"))
     p.add_argument("--plant", default="paper", choices=("paper", "two-chamber"))
@@ -79,7 +74,10 @@ def _table_row(s: dict) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except CommandLineError as exc:
+        _fail(str(exc))
     try:
         cfg = load_config(SimConfig, args.config) if args.config else SimConfig()
     except ConfigError as exc:

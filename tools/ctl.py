@@ -17,12 +17,12 @@ not be opened or the frame not sent (one line on stderr).
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from typing import Sequence
 
 from hydrarc.canbus import BusConfig, BusOpenError, open_bus
+from hydrarc.cli import CommandLineError, OneLineArgumentParser
 
 __all__ = ["main", "build_operator_frame", "parse_trajectory", "TRAJECTORY_NAMES", "CommandLineError"]
 
@@ -35,15 +35,6 @@ COMMANDS = ("enable", "disable", "reset", "trajectory", "target")
 OPERATOR_COUNTER = 0
 
 
-class CommandLineError(ValueError):
-    """A bad command line, worded as one line."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse, but an error is one line on stderr and exit status 2 (no usage block)."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise CommandLineError(message)
 
 
 def parse_trajectory(name: str) -> str:
@@ -98,8 +89,8 @@ def build_operator_frame(contract, command: str, argument: str | None = None,
     return codec.frame_id, payload, description
 
 
-def _parser() -> _Parser:
-    p = _Parser(prog="hydrarcctl", description="Send one operator command (OPERATOR_CMD) to hydrarcd.")
+def _parser() -> OneLineArgumentParser:
+    p = OneLineArgumentParser(prog="hydrarcctl", description="Send one operator command (OPERATOR_CMD) to hydrarcd.")
     p.add_argument("--interface", default="socketcan", help="python-can interface (default socketcan)")
     p.add_argument("--channel", default="vcan0", help="CAN channel (default vcan0)")
     p.add_argument("--dbc", default=None, help="bus contract DBC (default: the packaged hydrarc.dbc)")

@@ -20,13 +20,13 @@ a missing, empty or unreadable log, a log without any hydrarc frame to plot, or 
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
+from hydrarc.cli import CommandLineError, OneLineArgumentParser
 from hydrarc.tools.candump_log import CandumpLog, LogError, read_candump_log
 
 __all__ = ["main", "make_figures", "save_figures", "THETA_MIN", "THETA_MAX", "THETA_TRUE"]
@@ -186,19 +186,10 @@ def save_figures(figures: dict, out_dir: str | Path, dpi: int = 120) -> list[Pat
     return paths
 
 
-class _CommandLineError(ValueError):
-    pass
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse, but an error is one line and exit status 2 (no usage block)."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise _CommandLineError(message)
-
-
-def _parser() -> _Parser:
-    p = _Parser(prog="hydrarc-plot", description="Plot a candump -L log of a hydrarc run as PNG figures.")
+def _parser() -> OneLineArgumentParser:
+    p = OneLineArgumentParser(prog="hydrarc-plot", description="Plot a candump -L log of a hydrarc run as PNG figures.")
     p.add_argument("log", metavar="RUN.log", help="candump -L log (candump -L vcan0 > run.log)")
     p.add_argument("-o", "--output", metavar="DIR", required=True, help="directory for the PNG files")
     p.add_argument("--dbc", default=None, help="bus contract DBC (default: the packaged hydrarc.dbc)")
@@ -216,7 +207,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         args = _parser().parse_args(argv)
-    except _CommandLineError as exc:
+    except CommandLineError as exc:
         print(f"hydrarc-plot: {exc}", file=sys.stderr)
         return 2
     try:
