@@ -169,6 +169,9 @@ def test_every_frame_passes_e2e_and_counters_advance_without_gaps(sine_run):
 # The same run with a foreign node flooding the bus
 
 NOISE_RATE_MIN_PER_S = 1000.0  # "thousands of frames per second" (wall clock)
+#: noise frames queued between bind() and setsockopt(CAN_RAW_FILTER) when the daemon opens the
+#: bus (python-can's order; measured: 8 in the VM at ~2500 frames/s)
+STARTUP_LEAK_MAX = 64
 
 
 @pytest.fixture(scope="module")
@@ -180,7 +183,12 @@ def noise_run(tmp_path_factory):
     node = h.ForeignNode(workdir, excluded=set(h.contract_ids()))
     rig = None
     try:
-        node.start()
+        try:
+            node.start()
+        except AssertionError as exc:  # natively, cangw needs CAP_NET_ADMIN; in the VM it must work
+            if h.IN_VM or "not permitted" not in str(exc):
+                raise
+            pytest.skip(f"cangw gateway rules need CAP_NET_ADMIN (run as root): {exc}")
         rig = h.start_rig(workdir, emulator_overrides=IDEAL_SENSORS)
         rig.start_daemon(DURATION_S)
         daemon_rc = rig.daemon.wait(h.run_timeout_s(DURATION_S))
@@ -190,7 +198,7 @@ def noise_run(tmp_path_factory):
             rig.stop_all()
         node.stop()
     return {"rig": rig, "daemon_rc": daemon_rc, "summary": rig.summary(), "frames": rig.candump.frames(),
-            "rules": len(node.rules)}
+            "rules": len(node.rules), "rules_s": node.setup_s}
 
 
 def test_foreign_node_noise_does_not_reach_the_loop(noise_run, sine_run):
@@ -201,7 +209,7 @@ def test_foreign_node_noise_does_not_reach_the_loop(noise_run, sine_run):
     span_s = window[-1].t_s - window[0].t_s
     rate = len(noise) / span_s
     print(f"\nforeign node: {len(noise)} frames in {span_s:.1f} s ({rate:.0f}/s), {len({f.can_id for f in noise})} "
-          f"identifiers, {noise_run['rules']} gateway rules; max |e| {s['max_abs_error_m']:.3e} m "
+          f"identifiers, {noise_run['rules']} gateway rules (set up in {noise_run['rules_s']:.1f} s); max |e| {s['max_abs_error_m']:.3e} m "
           f"(clean run {sine_run['summary']['max_abs_error_m']:.3e} m)")
     # the noise: thousands of random frames per second over the whole run, never on our IDs
     assert rate >= NOISE_RATE_MIN_PER_S
@@ -213,8 +221,11 @@ def test_foreign_node_noise_does_not_reach_the_loop(noise_run, sine_run):
     assert s["stop_reason"] == "duration" and s["cycles"] == sine_run["summary"]["cycles"]
     assert s["state"] == "TRACKING" and s["fault"] == "NONE"
     assert s["rejected"] == {} and s["lost_frames"] == {} and s["late_frames"] == 0
-    # kernel filters: not one noise frame reached the daemon's socket
-    assert s["ignored_frames"] == 0 and s["foreign_frames"] == 0
+    # kernel filters keep the noise off the daemon's socket. python-can binds a socketcan socket
+    # before it sets CAN_RAW_FILTER, so the few frames of that instant at start-up are queued
+    # unfiltered (the daemon counts and ignores them); after it, none
+    assert s["foreign_frames"] == 0
+    assert s["ignored_frames"] <= STARTUP_LEAK_MAX, (s["ignored_frames"], len(noise))
     # lock-step is deterministic: with the noise kept out, the run is the clean run
     assert s["max_abs_error_m"] <= OFFLINE_FACTOR * sine_run["offline"]["max_abs_error_m"]
     assert s["max_abs_error_m"] == pytest.approx(sine_run["summary"]["max_abs_error_m"], rel=1e-9)

@@ -573,20 +573,22 @@ class ForeignNode:
                                                f"{gap_ms:g}", "-c", str(burst), "-i"]), workdir)
         self._added: list[list[str]] = []
 
+    def _cangw(self, command: str, rules: list[list[str]]) -> None:
+        # one shell for all rules: a process start costs ~0.1 s in the VM, 47 of them from Python more
+        script = "\n".join("cangw " + command + " " + " ".join(rule) + " || exit 1" for rule in rules)
+        run_tool(["sh", "-c", script], timeout_s=60.0)
+
     def start(self) -> "ForeignNode":
-        for rule in self.rules:
-            run_tool(["cangw", "-A", *rule])
-            self._added.append(rule)
+        t0 = time.monotonic()
+        self._added = list(self.rules)  # stop() deletes them even if adding failed half-way
+        self._cangw("-A", self.rules)
+        self.setup_s = time.monotonic() - t0
         self.cangen.start()
         return self
 
     def stop(self) -> None:
         self.cangen.stop(signal.SIGTERM, timeout_s=wall(5.0))
-        errors = []
-        for rule in self._added:  # only the rules this node added (never cangw -F)
-            try:
-                run_tool(["cangw", "-D", *rule])
-            except AssertionError as exc:
-                errors.append(str(exc))
-        self._added.clear()
-        assert not errors, errors[0]
+        rules, self._added = self._added, []
+        if rules:  # only the rules this node added (never cangw -F); a missing one is no error
+            script = "\n".join("cangw -D " + " ".join(rule) + " 2>/dev/null" for rule in rules)
+            run_tool(["sh", "-c", script + "\ntrue"], timeout_s=60.0)
