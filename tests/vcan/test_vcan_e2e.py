@@ -58,13 +58,24 @@ def test_babbling_node_on_the_encoder_id_is_counted_and_trips_the_e2e_budget(wor
     assert sum(rejected.values()) > budget and rejected.get("CRC", 0) > 0
     assert set(s["rejected"]) == {"ENCODER"}  # nothing else was hit
 
-    from hydrarc.dbc.e2e import frame_crc
+    from hydrarc.dbc.contract import load_contract
+    from hydrarc.dbc.e2e import FrameChecker
 
     frames = rig.candump.frames()
     cmd = h.dbc().get_message_by_name("VALVE_CMD")
     first_fs = h.first_failsafe_command(frames)
-    bad_before = [f for f in frames if f.can_id == enc and f.t_s <= first_fs.t_s and frame_crc(enc, f.data) != f.data[0]]
-    assert len(bad_before) > budget  # the daemon acted on counted errors, not on anything else
+    # the daemon's check replayed on the log's ENCODER frames up to its first fail-safe command:
+    # it went SAFE only after more than the budget of errors (rejections + lost frames) had come
+    jump = h.load_yaml(rig.daemon_yaml)["sensors"]["max_counter_jump"]
+    checker = FrameChecker(load_contract().message("ENCODER"), jump)
+    errors = 0
+    for f in frames:
+        if f.t_s > first_fs.t_s:
+            break
+        if f.can_id == enc and not f.extended:
+            lost = checker.lost
+            errors += 1 if checker.check(f.data, len(f.data), 0) else checker.lost - lost
+    assert errors > budget
     # the last TELEM_STATUS (at shutdown) carries the latched cause
     last_status = list(h.frames_of(frames, "TELEM_STATUS"))[-1][1]
     assert last_status["TELEM_STATUS_State"] == h.choice_value("TELEM_STATUS", "TELEM_STATUS_State", "SAFE")
