@@ -774,9 +774,13 @@ class ControlCycle:
         self.outbox.clear()
         tm = self.telemetry
         self.outbox.append((self.valve_cmd_frame_id, self.failsafe_payload()))
+        # The trip takes effect at the next update, which never comes: report what the fail-safe
+        # command means now (SAFE, SHUTDOWN unless an earlier fault is already latched), so a log's
+        # last status does not read TRACKING after the valve was commanded to its fail-safe.
+        safe = sup.state == DaemonState.SAFE
         self.outbox.append((tm.status.frame_id, tm.encode_status(
-            sup.state, self._controller_id, sup.trajectory, sup.fault, self.deadline_misses,
-            self._max_cycle_ns * 1e-9)))
+            DaemonState.SAFE, self._controller_id, sup.trajectory, sup.fault if safe else FaultCode.SHUTDOWN,
+            self.deadline_misses, self._max_cycle_ns * 1e-9)))
         self.outbox.append((tm.heartbeat.frame_id, tm.encode_heartbeat(NodeState.STOPPING)))
 
     # ------------------------------------------------------------------ reporting

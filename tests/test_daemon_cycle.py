@@ -285,6 +285,11 @@ def test_shutdown_sends_failsafe_status_and_stopping_heartbeat():
     hb = CONTRACT.message("HB_HYDRARCD")
     assert hb.decode(dict(core.outbox)[hb.frame_id])[hb.index("HB_HYDRARCD_NodeState")] == NodeState.STOPPING
     assert ids[0] == CONTRACT.message("VALVE_CMD").frame_id
+    st = CONTRACT.message("TELEM_STATUS")
+    status = st.decode(dict(core.outbox)[st.frame_id])
+    # the last status of the log matches the fail-safe command just sent
+    assert status[st.index("TELEM_STATUS_State")] == DaemonState.SAFE
+    assert status[st.index("TELEM_STATUS_FaultCode")] == FaultCode.SHUTDOWN
     s = core.summary()
     assert s["state"] == "TRACKING" and s["fault"] == "NONE" and s["cycles"] == 20
     assert set(s) >= {"max_abs_error_m", "rms_error_m", "final_max_abs_error_m", "theta_hat_final",

@@ -334,6 +334,9 @@ def daemon_config(workdir: Path, overrides: dict | None = None, name: str = "dae
         "bus": {"interface": "socketcan", "channel": CHANNEL},
         "loop": {"timing": "lockstep", "sensor_timeout_s": wall(DAEMON_SENSOR_TIMEOUT_S)},
         "supervisor": {"auto_enable": True},
+        # config/daemon.yaml predicts a rig's 0.5 ms bus delay; the lockstep emulator applies each
+        # command at the sample instant (timing.command_delay_s 0), so there is nothing to predict
+        "controller": {"params": {"delay_compensation_s": 0.0}},
         "log_level": "info",
     })
     data = _merge(data, overrides or {})
