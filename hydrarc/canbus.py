@@ -48,6 +48,32 @@ def open_bus(cfg: BusConfig, can_filters: Sequence[dict] | None = None) -> can.B
     if cfg.interface not in ("socketcan", "virtual"):
         kwargs["bitrate"] = cfg.bitrate
     try:
-        return can.Bus(**kwargs)
+        bus = can.Bus(**kwargs)
     except (OSError, can.CanError, ValueError, ImportError, NotImplementedError) as exc:
         raise BusOpenError(f"cannot open CAN bus {cfg.interface}/{cfg.channel}: {exc}") from None
+    if can_filters:
+        _drain(bus)
+    return bus
+
+
+#: at most this many frames are discarded right after opening (a bounded loop on a busy bus)
+DRAIN_LIMIT = 10_000
+
+
+def _drain(bus: can.BusABC) -> int:
+    """Discard what the socket received before its kernel filter was installed.
+
+    python-can's socketcan binds the socket before it sets the filters, so a busy bus can slip
+    a few foreign frames into the queue in between (seen in the vcan stage: 8 of ~80 000). Nothing
+    the programs need arrives before they have sent anything themselves, so the queue is emptied.
+    """
+    dropped = 0
+    while dropped < DRAIN_LIMIT:
+        try:
+            msg = bus.recv(timeout=0.0)
+        except can.CanError:
+            break
+        if msg is None:
+            break
+        dropped += 1
+    return dropped

@@ -39,3 +39,21 @@ def test_unopenable_bus_is_one_line_error():
     with pytest.raises(BusOpenError) as exc:
         open_bus(BusConfig(interface="no-such-interface", channel="x"))
     assert "no-such-interface/x" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_frames_queued_before_the_filter_are_drained():
+    """What the socket received before its filter was set is discarded at open."""
+    from hydrarc import canbus
+
+    class FakeBus:
+        def __init__(self, queued):
+            self.queued = list(queued)
+
+        def recv(self, timeout=None):
+            return self.queued.pop(0) if self.queued else None
+
+    bus = FakeBus([can.Message(arbitration_id=i) for i in range(5)])
+    assert canbus._drain(bus) == 5 and bus.queued == []
+    endless = FakeBus([])
+    endless.recv = lambda timeout=None: can.Message(arbitration_id=0x123)
+    assert canbus._drain(endless) == canbus.DRAIN_LIMIT
