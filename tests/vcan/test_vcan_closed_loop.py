@@ -154,13 +154,15 @@ def test_every_frame_passes_e2e_and_counters_advance_without_gaps(sine_run):
     err = log["TELEM_TRACKING_Error"]
     err = err[np.isfinite(err)]
     assert err.size > 0 and np.abs(err).max() <= sine_run["summary"]["max_abs_error_m"] + 1e-6
-    # TELEM_STATUS: TRACKING from the first cycles to the end (the shutdown frame included: the
-    # supervisor takes the SHUTDOWN trip at its next update, which never comes), no fault
+    # TELEM_STATUS: TRACKING from the first cycles on, no fault; the shutdown's own last status
+    # reads SAFE / SHUTDOWN, matching the fail-safe command sent with it
     state, fault = log["TELEM_STATUS_State"], log["TELEM_STATUS_FaultCode"]
     tracking = h.choice_value("TELEM_STATUS", "TELEM_STATUS_State", "TRACKING")
     first = int(np.argmax(state == tracking))
-    assert first <= 2 and (state[first:] == tracking).all(), state
-    assert (fault == h.choice_value("TELEM_STATUS", "TELEM_STATUS_FaultCode", "NONE")).all(), fault
+    assert first <= 2 and (state[first:-1] == tracking).all(), state
+    assert (fault[:-1] == h.choice_value("TELEM_STATUS", "TELEM_STATUS_FaultCode", "NONE")).all(), fault
+    assert state[-1] == h.choice_value("TELEM_STATUS", "TELEM_STATUS_State", "SAFE"), state
+    assert fault[-1] == h.choice_value("TELEM_STATUS", "TELEM_STATUS_FaultCode", "SHUTDOWN"), fault
     # and the last command is the fail-safe one
     assert log["VALVE_CMD_FailSafe"][-1] == 1 and log["VALVE_CMD_Enable"][-1] == 0
 
