@@ -138,6 +138,12 @@ class ControlCycle:
         pres = contract.message("PRESSURE")
         vs = contract.message("VALVE_STATUS")
         op = contract.message("OPERATOR_CMD")
+        # A pressure limit at or above what the transducer frame can carry could never trip.
+        p_full_scale = min(sig.maximum for sig in pres.signals
+                           if sig.name in ("PRESSURE_P1", "PRESSURE_P2", "PRESSURE_PS"))
+        if not cfg.supervisor.pressure_max_pa < p_full_scale:
+            raise ValueError(f"supervisor.pressure_max_pa: must be < the PRESSURE frame's full scale "
+                             f"{p_full_scale:g} Pa, got {cfg.supervisor.pressure_max_pa:g}")
         self._sync_codec, self._cmd_codec = sync, cmd
         self.sync_frame_id = sync.frame_id
         self.valve_cmd_frame_id = cmd.frame_id
@@ -237,6 +243,7 @@ class ControlCycle:
         self._pending_cmd = OperatorCommand.NONE
         self._pending_traj = 0
         self._pending_target = 0.0
+        self.commands_dropped = 0  # operator commands replaced by a later one in the same cycle
         self._watchdog_missed = False
         self._applied_current_a = 0.0      # u[k-1]: sent in the previous cycle, acting now
         self._previous_applied_a = 0.0     # u[k-2]: acting until t_{k-1} + delay
@@ -387,7 +394,13 @@ class ControlCycle:
         if command == OperatorCommand.NONE:
             return
         # one command per cycle reaches the supervisor; a second one in the same cycle replaces
-        # it (operators send events ms apart; hydrarcctl sends one frame per process)
+        # it (operators send events ms apart; hydrarcctl sends one frame per process) -- except
+        # that nothing replaces a DISABLE: the operator's stop must never be lost to a TARGET
+        # or ENABLE that arrived in the same period. Replaced commands are counted.
+        if self._pending_cmd != OperatorCommand.NONE:
+            self.commands_dropped += 1
+            if self._pending_cmd == OperatorCommand.DISABLE:
+                return
         self._pending_cmd = command
         self._pending_traj = v[self._i_op_traj]
         self._pending_target = v[self._i_op_target]
@@ -475,15 +488,25 @@ class ControlCycle:
                 valve_state = int(ValveState.DISABLED)
             law += 1 if ghost.law_ran else 0
             k += 1
+        failure = ghost.internal_error
         ghost.begin_shutdown()
         ghost.summary()
         del ghost
+        if failure:  # the config would trip INTERNAL_ERROR at every engagement: refuse to start
+            raise ValueError(f"the control law fails on this configuration: {failure}")
         gc.collect()  # the ghost's garbage now, not in the first cycles
         return law
 
     def loop_watchdog_miss(self) -> None:
         """The shell found this cycle starting later than the loop watchdog allows."""
         self._watchdog_missed = True
+
+    def command_send_failed(self, error: str) -> None:
+        """The shell could not put VALVE_CMD on the bus several times in a row (full TX queue,
+        bus-off): the valve is no longer commanded, so SAFE (INTERNAL_ERROR) latches."""
+        if not self.internal_error:
+            self.internal_error = f"VALVE_CMD not sent: {error}"
+        self.supervisor.trip(FaultCode.INTERNAL_ERROR)
 
     def note_cycle_timing(self, cycle_ns: int, deadline_misses: int) -> None:
         """Timing of the cycle just finished (SYNC sent -> VALVE_CMD sent), for TELEM_STATUS."""
@@ -840,5 +863,6 @@ class ControlCycle:
             "foreign_frames": self.foreign_frames,
             "commands_accepted": sup.commands_accepted,
             "commands_refused": sup.commands_refused,
+            "commands_dropped": self.commands_dropped,
             "internal_error": self.internal_error or None,
         }

@@ -45,6 +45,9 @@ def _spy(channel: str) -> can.BusABC:
     ("{}\n", ["--duration", "-3"], "argument --duration: must be a positive number"),
     ("{}\n", ["--controller", "pid"], "argument --controller: invalid choice"),
     ("{}\n", ["--bogus"], "unrecognized arguments: --bogus"),
+    ("supervisor: {position_max_m: 3.0}\n", [], "supervisor.position_max_m: must be < 1, got 3.0"),
+    ("supervisor: {pressure_max_pa: 5.0e+7}\n", [], "supervisor.pressure_max_pa: must be < the PRESSURE frame's full scale"),
+    ("trajectory: {params: {filter_poles: [1, 1, 1, 1]}}\n", [], "trajectory.params: filter_poles: s^4 + 1 s^3"),
 ])
 def test_bad_config_or_command_line_is_one_line_exit_2_and_nothing_on_the_bus(tmp_path, capsys, yaml_text, args, expected):
     cfg = tmp_path / "daemon.yaml"

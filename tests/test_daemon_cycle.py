@@ -208,6 +208,19 @@ def test_operator_disable_and_trajectory_selection():
     assert core.supervisor.fault == FaultCode.OPERATOR_DISABLE
 
 
+def test_a_disable_is_never_replaced_by_a_later_command_in_the_same_cycle():
+    core, rig = make_core(), Rig()
+    for k in range(30):
+        run_cycle(core, rig, k)
+    assert core.supervisor.state == DaemonState.TRACKING
+    run_cycle(core, rig, 30, [rig.encoder(), rig.pressure(), rig.operator(OperatorCommand.DISABLE),
+                              rig.operator(OperatorCommand.TARGET, target_m=0.01),
+                              rig.operator(OperatorCommand.ENABLE)])
+    assert run_cycle(core, rig, 31) == (0, 1, 0.0)
+    assert core.supervisor.state == DaemonState.SAFE and core.supervisor.fault == FaultCode.OPERATOR_DISABLE
+    assert core.summary()["commands_dropped"] == 2
+
+
 def test_frames_outside_the_cycle_window_are_late_and_not_used():
     core, rig = make_core(), Rig()
     for k in range(10):

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from hydrarc.config import spec
 
 from .desired import Derivs, HoldTarget, PointToPoint, PointToPointParams, SineParams, Sinusoid
-from .filter import PAPER_POLES, DesiredMotion, InitialisationFilter, companion_expm
+from .filter import PAPER_POLES, DesiredMotion, InitialisationFilter, check_hurwitz, companion_expm
 
 __all__ = [
     "TrajectoryParams",
@@ -45,6 +45,12 @@ class TrajectoryParams:
     fast_sine: SineParams = SineParams(omega_rad_s=2.0 * math.pi)  # fig. 5: 0.05 sin(2 pi t)
     point_to_point: PointToPointParams = PointToPointParams()  # fig. 6: 0.3 m, 0.432 m/s, 6 m/s^2
     filter_poles: tuple[float, float, float, float] = spec(PAPER_POLES, gt=0.0, doc="p1..p4 of eq. (48)")
+
+    def __post_init__(self) -> None:
+        try:  # refused at load time, not when tracking first engages
+            check_hurwitz(self.filter_poles)
+        except ValueError as exc:
+            raise ValueError(f"filter_{exc}") from None
 
 
 def make_desired(name: str, params: TrajectoryParams | None = None, start_m: float = 0.0,

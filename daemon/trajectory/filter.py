@@ -63,6 +63,19 @@ def companion_expm(poles: Sequence[float], dt_s: float) -> np.ndarray:
     return (expm(bal * dt_s) * d[:, np.newaxis]) / d[np.newaxis, :]
 
 
+def check_hurwitz(poles: Sequence[float]) -> tuple[float, float, float, float]:
+    """``(p1, p2, p3, p4)`` as floats if ``s^4 + p1 s^3 + p2 s^2 + p3 s + p4`` is Hurwitz, else
+    ``ValueError`` naming the polynomial (Routh-Hurwitz for a quartic: all p > 0, p1 p2 > p3,
+    p1 p2 p3 > p3^2 + p1^2 p4)."""
+    if len(poles) != 4:
+        raise ValueError("poles: expected p1..p4")
+    p1, p2, p3, p4 = (float(p) for p in poles)
+    if not (p1 > 0 and p2 > 0 and p3 > 0 and p4 > 0 and p1 * p2 > p3
+            and p1 * p2 * p3 > p3 * p3 + p1 * p1 * p4):
+        raise ValueError(f"poles: s^4 + {p1:g} s^3 + {p2:g} s^2 + {p3:g} s + {p4:g} is not Hurwitz")
+    return p1, p2, p3, p4
+
+
 class InitialisationFilter:
     """``ref(t_s) = (x1d, x1d', x1d'', x1d''', x1d'''')`` for a desired motion, eq. (48).
 
@@ -78,15 +91,8 @@ class InitialisationFilter:
     """
 
     def __init__(self, desired: DesiredMotion, poles: Sequence[float] = PAPER_POLES) -> None:
-        if len(poles) != 4:
-            raise ValueError("poles: expected p1..p4")
-        p1, p2, p3, p4 = (float(p) for p in poles)
-        # Routh-Hurwitz for a quartic: all p > 0, p1 p2 > p3, p1 p2 p3 > p3^2 + p1^2 p4
-        if not (p1 > 0 and p2 > 0 and p3 > 0 and p4 > 0 and p1 * p2 > p3
-                and p1 * p2 * p3 > p3 * p3 + p1 * p1 * p4):
-            raise ValueError(f"poles: s^4 + {p1:g} s^3 + {p2:g} s^2 + {p3:g} s + {p4:g} is not Hurwitz")
         self.desired = desired
-        self.poles = (p1, p2, p3, p4)
+        self.poles = check_hurwitz(poles)
         self._e = [0.0, 0.0, 0.0, 0.0]
         self._t = math.nan
         self._dt_cached = math.nan
