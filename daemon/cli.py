@@ -171,6 +171,7 @@ def _main(argv: Sequence[str] | None) -> int:
             summary["timing"] = timing
             summary["stop_reason"] = result.reason
             summary["send_errors"] = loop.send_errors
+            summary["failsafe_sent"] = loop.failsafe_sent
             summary["sd_notify"] = {"sent": notifier.sent, "errors": notifier.send_errors}
             log.info("stopped (%s) after %d cycles: %s; max |e| %s m, rms %s m, deadline misses %d",
                      result.reason, result.cycles, summary["state"], _fmt(summary["max_abs_error_m"]),
@@ -183,7 +184,7 @@ def _main(argv: Sequence[str] | None) -> int:
                 except OSError as exc:
                     log.error("cannot write %s: %s", path, exc.strerror)
                     return 1
-            return 0
+            return 0 if loop.failsafe_sent else 1  # the valve's last command never went out
         finally:
             bus.shutdown()
             notifier.close()

@@ -53,6 +53,11 @@ _log = logging.getLogger("hydrarcd")
 _MAX_WAIT_S = 0.01
 #: most frames taken by one non-blocking drain (a cycle carries ~6)
 _MAX_DRAIN = 64
+#: VALVE_CMD send failures in a row (full TX queue, bus-off) after which the daemon goes SAFE
+COMMAND_SEND_FAILURES_TO_SAFE = 3
+#: the shutdown's fail-safe VALVE_CMD: retries of a failed send, and the pause between them
+FAILSAFE_RETRIES = 5
+FAILSAFE_RETRY_S = 0.002
 
 
 class TimingHistogram:
@@ -227,6 +232,8 @@ class DaemonLoop:
         self._cmd_msg = self._tx[core.valve_cmd_frame_id]
         self.send_errors = 0
         self.last_send_error = ""
+        self._cmd_send_failures = 0
+        self.failsafe_sent = False  # the shutdown's fail-safe VALVE_CMD went out
 
     # ------------------------------------------------------------------ control from outside
     def request_stop(self) -> None:
@@ -238,13 +245,24 @@ class DaemonLoop:
         return self._stop
 
     # ------------------------------------------------------------------ bus helpers
-    def _send(self, msg: can.Message, payload: bytes) -> None:
+    def _send(self, msg: can.Message, payload: bytes) -> bool:
         msg.data[:] = payload
         try:
             self.bus.send(msg)
         except (can.CanError, OSError) as exc:  # a full TX queue or a bus-off must not kill the loop
             self.send_errors += 1
             self.last_send_error = str(exc)
+            return False
+        return True
+
+    def _send_command(self, payload: bytes) -> None:
+        """VALVE_CMD: a few failed sends in a row mean the valve is no longer commanded -> SAFE."""
+        if self._send(self._cmd_msg, payload):
+            self._cmd_send_failures = 0
+            return
+        self._cmd_send_failures += 1
+        if self._cmd_send_failures == COMMAND_SEND_FAILURES_TO_SAFE:
+            self.core.command_send_failed(self.last_send_error)
 
     def _feed(self, msg: can.Message) -> None:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
@@ -323,11 +341,24 @@ class DaemonLoop:
         self.notifier.stopping(f"stopping ({reason}); {core.status_text()}")
         try:
             core.begin_shutdown()
-            for frame_id, payload in core.outbox:
-                self._send(self._tx[frame_id], payload)
+            frames = list(core.outbox)
         except Exception:  # the fail-safe command must still be attempted from scratch
             _log.exception("error while building the shutdown frames")
-            self._send(self._cmd_msg, core.failsafe_payload())
+            frames = [(core.valve_cmd_frame_id, core.failsafe_payload())]
+        for frame_id, payload in frames:
+            sent = self._send(self._tx[frame_id], payload)
+            if frame_id != core.valve_cmd_frame_id:
+                continue
+            # the last word to the valve: retry a full TX queue for a few ms before giving up
+            for _ in range(FAILSAFE_RETRIES):
+                if sent:
+                    break
+                time.sleep(FAILSAFE_RETRY_S)
+                sent = self._send(self._tx[frame_id], payload)
+            self.failsafe_sent = sent
+            if not sent:
+                _log.error("fail-safe VALVE_CMD could not be sent (%s); the valve driver's command "
+                           "timeout is the remaining guard", self.last_send_error)
 
     def _run_lockstep(self, max_cycles: int | None) -> bool:
         core = self.core
@@ -347,7 +378,7 @@ class DaemonLoop:
             t_in = clock()
             payload = core.compute(k * period_s, t_in)
             t_core = clock()
-            self._send(self._cmd_msg, payload)
+            self._send_command(payload)
             t_out = clock()
             self._account(k, t_sync, t_in, t_core, t_out, deadline_ns=None)
             self._after_compute(t_out)
@@ -397,7 +428,7 @@ class DaemonLoop:
             t_in = clock()
             payload = core.compute(k * period_s, t_in)
             t_core = clock()
-            self._send(self._cmd_msg, payload)
+            self._send_command(payload)
             t_out = clock()
             self._account(k, t_sync, t_in, t_core, t_out, deadline_ns=deadline)
             self._after_compute(t_out)

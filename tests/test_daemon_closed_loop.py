@@ -297,3 +297,40 @@ def test_timing_histogram_quantiles_at_1us_resolution():
         h2.add(10_200)
     h2.add(60_000)
     assert h2.quantile_us(0.99) == 11.0 and h2.quantile_us(1.0) == 60.0
+
+
+class _SendFailsBus:
+    """A bus on which nothing can be sent (full TX queue / bus-off) and nothing arrives."""
+
+    def __init__(self) -> None:
+        self.attempts = 0
+
+    def send(self, msg, timeout=None):
+        self.attempts += 1
+        raise can.CanOperationError("Transmit buffer full")
+
+    def recv(self, timeout=None):
+        return None
+
+    def shutdown(self):
+        pass
+
+
+def test_failed_command_sends_trip_safe_and_the_failsafe_is_retried_at_shutdown():
+    from hydrarc.daemon.loop import COMMAND_SEND_FAILURES_TO_SAFE, FAILSAFE_RETRIES, DaemonLoop
+    from hydrarc.dbc.contract import DaemonState, FaultCode
+
+    cfg = daemon_config(duration_s=0.02)
+    core = ControlCycle(cfg, load_contract())
+    bus = _SendFailsBus()
+    loop = DaemonLoop(core, bus, Notifier(None), timing="lockstep", sensor_timeout_s=1e-4,
+                      sample_window_s=cfg.loop.sample_window_s, spin_s=cfg.loop.spin_s,
+                      watchdog_s=cfg.loop.watchdog_s)
+    result = loop.run(COMMAND_SEND_FAILURES_TO_SAFE + 3)
+    assert result.reason == "duration"
+    assert core.supervisor.state == DaemonState.SAFE and core.supervisor.fault == FaultCode.INTERNAL_ERROR
+    assert "VALVE_CMD not sent" in core.internal_error
+    assert loop.failsafe_sent is False
+    # every cycle: SYNC + VALVE_CMD; at shutdown the fail-safe command once plus its retries
+    shutdown_attempts = bus.attempts - 2 * result.cycles
+    assert shutdown_attempts >= 1 + FAILSAFE_RETRIES
