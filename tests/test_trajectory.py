@@ -131,3 +131,21 @@ def test_lemma1_makes_all_errors_zero_at_start_through_the_controller(name, stat
     assert abs(terms.z2) < 1e-12
     assert abs(terms.z3) < 1e-9
     assert abs(terms.z4) < 1e-9 * max(1.0, abs(state[3] / d.sc4))
+
+
+def test_a_skipped_slot_reuses_the_period_matrix_and_an_odd_step_keeps_it():
+    """After a realtime overrun (a step of n periods) the filter applies the cached period matrix
+    n times instead of computing and caching a new exponential -- same result to rounding."""
+    period = 1e-3
+    start = (0.0, 0.0, 0.5, -0.075)
+    skipped, reference = InitialisationFilter(Sinusoid(0.05, math.pi / 2)), InitialisationFilter(Sinusoid(0.05, math.pi / 2))
+    skipped.start(0.0, start)
+    reference.start(0.0, start)
+    for k in range(1, 11):
+        reference.ref(k * period)
+    for k in (1, 2, 5, 6, 7, 10):      # slots 3-4 and 8-9 skipped
+        got = skipped.ref(k * period)
+    assert got == pytest.approx(reference.ref(10 * period), rel=1e-12, abs=1e-15)
+    assert skipped._dt_cached == pytest.approx(period)          # the period's matrix is still cached
+    skipped.ref(10 * period + 0.37e-3)                          # an odd step: computed, not cached
+    assert skipped._dt_cached == pytest.approx(period)

@@ -76,6 +76,10 @@ def check_hurwitz(poles: Sequence[float]) -> tuple[float, float, float, float]:
     return p1, p2, p3, p4
 
 
+#: a step of up to this many cached periods is propagated with the cached matrix
+_MAX_CACHED_STEPS = 64
+
+
 class InitialisationFilter:
     """``ref(t_s) = (x1d, x1d', x1d'', x1d''', x1d'''')`` for a desired motion, eq. (48).
 
@@ -122,12 +126,21 @@ class InitialisationFilter:
             return
         # reuse the cached transition when dt matches to 1e-9 relative (t_s = k*T in floating point
         # wobbles in the last bits; the induced time error is < 1e-12 s per sample)
-        if not abs(dt - self._dt_cached) <= 1e-9 * abs(dt):
-            self._phi = companion_expm(self.poles, dt).tolist()
-            self._dt_cached = dt
-        e0, e1, e2, e3 = self._e
+        steps = 1
         ph = self._phi
-        e = [r[0] * e0 + r[1] * e1 + r[2] * e2 + r[3] * e3 for r in ph]
+        if not abs(dt - self._dt_cached) <= 1e-9 * abs(dt):
+            n = round(dt / self._dt_cached) if self._dt_cached == self._dt_cached else 0
+            if 2 <= n <= _MAX_CACHED_STEPS and abs(dt - n * self._dt_cached) <= 1e-9 * abs(dt):
+                steps = n  # a skipped control slot: the period's matrix n times, no expm on the hot path
+            elif self._dt_cached == self._dt_cached:
+                ph = companion_expm(self.poles, dt).tolist()  # an odd step: keep the period's matrix
+            else:
+                ph = self._phi = companion_expm(self.poles, dt).tolist()
+                self._dt_cached = dt
+        e = self._e
+        for _ in range(steps):
+            e0, e1, e2, e3 = e
+            e = [r[0] * e0 + r[1] * e1 + r[2] * e2 + r[3] * e3 for r in ph]
         if abs(e[0]) < _NEGLIGIBLE and abs(e[1]) < _NEGLIGIBLE and abs(e[2]) < _NEGLIGIBLE \
                 and abs(e[3]) < _NEGLIGIBLE:
             e = [0.0, 0.0, 0.0, 0.0]
