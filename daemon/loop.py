@@ -363,7 +363,6 @@ class DaemonLoop:
     def _run_lockstep(self, max_cycles: int | None) -> bool:
         core = self.core
         clock = self.clock_ns
-        period_s = core.period_s
         k = 0
         while not self._stop:
             if max_cycles is not None and k >= max_cycles:
@@ -375,13 +374,7 @@ class DaemonLoop:
             if self._stop:
                 break
             self._drain()  # operator frames, heartbeats queued behind the samples
-            t_in = clock()
-            payload = core.compute(k * period_s, t_in)
-            t_core = clock()
-            self._send_command(payload)
-            t_out = clock()
-            self._account(k, t_sync, t_in, t_core, t_out, deadline_ns=None)
-            self._after_compute(t_out)
+            self._compute_and_command(k, t_sync, deadline_ns=None)
             k += 1
         return False
 
@@ -389,7 +382,6 @@ class DaemonLoop:
         core = self.core
         clock = self.clock_ns
         period_ns = self.period_ns
-        period_s = core.period_s
         spin_ns = self.spin_ns
         t0 = clock() + period_ns  # first deadline one period ahead: time to settle
         k = 0
@@ -425,15 +417,20 @@ class DaemonLoop:
             self._receive_until(t_sync + self.sample_window_ns, stop_when_complete=True, law_samples_only=True)
             if self._stop:
                 break
-            t_in = clock()
-            payload = core.compute(k * period_s, t_in)
-            t_core = clock()
-            self._send_command(payload)
-            t_out = clock()
-            self._account(k, t_sync, t_in, t_core, t_out, deadline_ns=deadline)
-            self._after_compute(t_out)
+            self._compute_and_command(k, t_sync, deadline_ns=deadline)
             k += 1
         return False
+
+    def _compute_and_command(self, k: int, t_sync: int, deadline_ns: int | None) -> None:
+        """The end of every cycle in both timing modes: law, VALVE_CMD, timing, telemetry."""
+        clock = self.clock_ns
+        t_in = clock()
+        payload = self.core.compute(k * self.core.period_s, t_in)
+        t_core = clock()
+        self._send_command(payload)
+        t_out = clock()
+        self._account(k, t_sync, t_in, t_core, t_out, deadline_ns=deadline_ns)
+        self._after_compute(t_out)
 
     def _account(self, k: int, t_sync: int, t_in: int, t_core: int, t_out: int, deadline_ns: int | None) -> None:
         tm = self.timing
