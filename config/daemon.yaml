@@ -1,7 +1,6 @@
 # hydrarcd: the ARC(d) controller daemon of the servo axis.
 # This is the rig's file (realtime timing, 1 Mbit/s bus). Every key is optional; the values
-# below are the code defaults, except controller.params.delay_compensation_s (code default 0 =
-# off, here the rig's delay). Units are SI. Unknown keys are rejected with their path (one line,
+# below are the code defaults. Units are SI. Unknown keys are rejected with their path (one line,
 # exit 2). Reference: docs/daemon.md ("The loop").
 # PyYAML: write exponents with a sign and a decimal point (1.0e+11; "1e11" would be a string).
 
@@ -15,8 +14,12 @@ dbc: null                       # null: the packaged dbc/hydrarc.dbc; a relative
 loop:
   period_s: 0.001               # control period (the paper's 1 ms)
   timing: realtime              # realtime | lockstep (tests, VM stage); --timing overrides
+  actuation: on-sync            # the valve driver applies VALVE_CMD at the next SYNC (CANopen sync RPDO;
+                                # the emulator's valve_driver.apply_mode) | on-receipt (asynchronous driver)
   sensor_timeout_s: 0.5         # lockstep: wall-clock wait for a cycle's samples before it runs without them
-  sample_window_s: 0.0005       # realtime: wait at most this long after SYNC for the cycle's samples
+  sample_window_s: 0.0007       # realtime: wait at most this long after SYNC for the cycle's samples
+  command_guard_s: 5.0e-5       # realtime, on-sync: a driving VALVE_CMD not out this long before the next
+                                # SYNC is withheld (the valve keeps the previous one; the law knows)
   spin_s: 0.0002                # realtime: busy-wait before each deadline (sleep in bus.recv before that)
   watchdog_s: 0.01              # realtime: a cycle starting this late -> SAFE (FaultCode WATCHDOG)
   duration_s: null              # null: run until SIGTERM/SIGINT; --duration overrides
@@ -38,23 +41,13 @@ controller:
     theta_hat0: [1.5, 0.5, 0.7]
     delta_d_mps2: 2.0
     current_limit_a: 0.1        # the valve's rated current; every command is clamped to it
-    # Transport delay d from the sample instant (the SYNC) to the instant the valve applies the
-    # command computed from it; ARC(d) predicts the state d ahead (daemon/control/delay.py) and
-    # the spool model switches each command d after its sample. Code default 0 (off): right only
-    # where the command acts at the sample (lockstep against an emulator with
-    # timing.command_delay_s 0, as config/demo.yaml). Without it the 1 kHz ARC(d) saturates
-    # from d ~ 0.3 ms offline (0.6 ms over the emulated bus) and loses the track.
-    # Rig value, 1 Mbit/s, worst-case bit stuffing incl. interframe space: SYNC 75 + ENCODER 135
-    # + PRESSURE 135 us on the bus, compute ~0.08-0.1 ms (--timing-json compute_law_us p50 here),
-    # VALVE_CMD 95 us: 0.44-0.55 ms (0.37-0.47 without stuffing). 0.5 ms is clean for real delays
-    # of 0.4-0.7 ms (offline, paper plant); over the emulated bus (two-chamber plant) the sine
-    # is clean for 0-0.8 ms and the fast sine for 0.3-0.6 ms: over-prediction is as harmful as
-    # delay (0.5 ms against a real 0 saturates the fast sine).
-    # Measure it on the rig: run with --timing-json T.json; d = cycle_us p50 (SYNC sent ->
-    # VALVE_CMD sent, with the sensors' frames and the compute) + the VALVE_CMD frame time
-    # (80-95 us at 1 Mbit/s) + the valve driver's input latency (its datasheet); set the median
-    # here (must be < loop.period_s), and check that max_abs_current_a stays below the limit.
-    delay_compensation_s: 0.5e-3
+    # With loop.actuation on-sync (the default) the law computes each command for the state
+    # predicted at the next SYNC, where the valve applies it: this must stay 0. With on-receipt
+    # (a valve driver that applies commands when they arrive) set it to the measured delay from
+    # the SYNC to the command taking effect (--timing-json cycle_us p50 + the VALVE_CMD frame
+    # time, 80-95 us at 1 Mbit/s, + the driver's input latency; ~0.5 ms on a 1 Mbit/s bus), and
+    # know that a delay that varies from cycle to cycle cannot be compensated (docs/daemon.md).
+    delay_compensation_s: 0.0
 
 trajectory:
   name: sine                    # sine | fast-sine | point-to-point | hold; --trajectory overrides

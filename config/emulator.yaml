@@ -45,12 +45,14 @@ valve_driver:
   command_timeout_s: 0.005      # FAILSAFE when no valid VALVE_CMD for 5 periods
   max_counter_jump: 2           # one lost command frame tolerated
   failsafe_spool_offset_m: 0.0  # spool position held in FAILSAFE (0: null)
+  apply_mode: on-sync           # on-sync: a command takes effect at the next SYNC (CANopen sync RPDO);
+                                # on-receipt: when it arrives (then the daemon's loop.actuation on-receipt)
 
 timing:
   mode: realtime                # realtime | lockstep; --timing overrides
   period_s: 0.001               # lockstep: plant advance per SYNC
   lockstep_wall_timeout_s: 0.25 # lockstep: fail-safe when the bus is silent this long (wall clock)
-  command_delay_s: 0.0          # lockstep: VALVE_CMD acts this long after its SYNC (rig: ~0.5e-3), < period_s
+  command_delay_s: 0.0          # lockstep + apply_mode on-receipt: VALVE_CMD acts this long after its SYNC, < period_s
 
 heartbeat_period_s: 0.1
 

@@ -139,16 +139,20 @@ def _main(argv: Sequence[str] | None) -> int:
         try:
             lp = cfg.loop
             loop = DaemonLoop(core, bus, notifier, timing=lp.timing, sensor_timeout_s=lp.sensor_timeout_s,
-                              sample_window_s=lp.sample_window_s, spin_s=lp.spin_s, watchdog_s=lp.watchdog_s)
+                              sample_window_s=lp.sample_window_s, spin_s=lp.spin_s, watchdog_s=lp.watchdog_s,
+                              command_guard_s=lp.command_guard_s)
             stop["loop"] = loop
             if stop["requested"]:
                 loop.request_stop()
             d_c = cfg.controller.params.delay_compensation_s
-            log.info("%s on %s/%s, %s timing, period %g ms, %s, trajectory %s, delay compensation %g ms%s",
+            actuation = ("on-sync (commands act at the next SYNC, predicted one period ahead)"
+                         if lp.actuation == "on-sync" else f"on-receipt, delay compensation {d_c * 1e3:g} ms")
+            log.info("%s on %s/%s, %s timing, period %g ms, %s, trajectory %s, actuation %s%s",
                      cfg.controller.law, cfg.bus.interface, cfg.bus.channel, lp.timing, lp.period_s * 1e3,
-                     f"velocity from {cfg.sensors.velocity_source}", cfg.trajectory.name, d_c * 1e3,
+                     f"velocity from {cfg.sensors.velocity_source}", cfg.trajectory.name, actuation,
                      f", duration {lp.duration_s:g} s" if lp.duration_s else "")
-            if lp.timing == "realtime" and d_c == 0.0 and cfg.controller.law != "baseline":
+            if lp.timing == "realtime" and lp.actuation == "on-receipt" and d_c == 0.0 \
+                    and cfg.controller.law != "baseline":
                 # on a bus the command lands ~0.5 ms after its samples; the 1 kHz ARC laws do not
                 # tolerate that uncompensated (docs/daemon.md, "Transport delay")
                 log.warning("realtime timing with controller.params.delay_compensation_s 0: set it "

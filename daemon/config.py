@@ -4,11 +4,11 @@ Sections (every key optional; defaults are the paper's and the DBC's)::
 
     bus:         interface, channel, bitrate, receive_own_messages      (hydrarc.canbus.BusConfig)
     dbc:         null = the packaged dbc/hydrarc.dbc; a relative path is relative to the config file
-    loop:        period_s, timing (realtime | lockstep), sensor_timeout_s, sample_window_s,
-                 spin_s, watchdog_s, duration_s
+    loop:        period_s, timing (realtime | lockstep), actuation (on-sync | on-receipt),
+                 sensor_timeout_s, sample_window_s, command_guard_s, spin_s, watchdog_s, duration_s
     controller:  law (arcd | arcs | drc | baseline), params (hydrarc.daemon.control.ControllerParams;
-                 params.delay_compensation_s: the sample -> command-applied delay the ARC laws
-                 predict over, code default 0 = off, config/daemon.yaml: the rig's 0.5 ms),
+                 params.delay_compensation_s: with on-receipt actuation only, the sample ->
+                 command-applied delay the ARC laws predict over; on-sync predicts to the next SYNC),
                  keep_theta_hat (keep the estimate across re-enables)
     trajectory:  name (sine | fast-sine | point-to-point | hold), params (TrajectoryParams)
     sensors:     velocity_source (encoder | estimator), max_counter_jump,
@@ -45,6 +45,7 @@ __all__ = [
 ]
 
 TIMING_MODES = ("realtime", "lockstep")
+ACTUATION_MODES = ("on-sync", "on-receipt")
 LawName = Literal["arcd", "arcs", "drc", "baseline"]
 TrajectoryName = Literal["sine", "fast-sine", "point-to-point", "hold"]
 assert set(LawName.__args__) == set(CONTROLLER_NAMES)  # type: ignore[attr-defined]
@@ -57,10 +58,17 @@ class LoopConfig:
 
     period_s: float = spec(0.001, gt=0.0, le=0.1, doc="control period [s] (paper: 1 ms)")
     timing: Literal["realtime", "lockstep"] = "realtime"
+    #: when the valve driver applies VALVE_CMD: at the next SYNC (CANopen synchronous RPDO; the
+    #: delay from samples to actuation is exactly the SYNC interval, which the law predicts over)
+    #: or on receipt (an asynchronous driver; the law predicts controller.params.delay_compensation_s)
+    actuation: Literal["on-sync", "on-receipt"] = "on-sync"
     sensor_timeout_s: float = spec(
         0.5, gt=0.0, le=60.0, doc="lockstep: wall-clock wait for a cycle's samples before it runs without them [s]")
     sample_window_s: float = spec(
-        0.0005, gt=0.0, doc="realtime: wait at most this long after SYNC for the cycle's samples [s]")
+        0.0007, gt=0.0, doc="realtime: wait at most this long after SYNC for the cycle's samples [s]")
+    command_guard_s: float = spec(
+        5e-5, ge=0.0, doc="realtime, on-sync: a VALVE_CMD not ready this long before the next SYNC is "
+                          "withheld (the valve keeps the previous one, the law knows) [s]")
     spin_s: float = spec(0.0002, ge=0.0, doc="realtime: busy-wait this long before each deadline [s]")
     watchdog_s: float = spec(
         0.01, gt=0.0, doc="realtime: a cycle starting later than this after its deadline -> SAFE (WATCHDOG) [s]")
@@ -69,6 +77,8 @@ class LoopConfig:
     def __post_init__(self) -> None:
         if not self.sample_window_s < self.period_s:
             raise ValueError(f"sample_window_s: must be < period_s ({self.sample_window_s:g} >= {self.period_s:g})")
+        if not self.command_guard_s < self.period_s:
+            raise ValueError(f"command_guard_s: must be < period_s ({self.command_guard_s:g} >= {self.period_s:g})")
         if not self.spin_s < self.period_s:
             raise ValueError(f"spin_s: must be < period_s ({self.spin_s:g} >= {self.period_s:g})")
         if not self.watchdog_s >= self.period_s:
@@ -153,6 +163,9 @@ class DaemonConfig:
         if not d_c < period:  # the command of a sample must land before the next sample
             raise ValueError(f"controller.params.delay_compensation_s: must be < loop.period_s "
                              f"({d_c:g} >= {period:g})")
+        if d_c and self.loop.actuation == "on-sync":
+            raise ValueError(f"controller.params.delay_compensation_s: must be 0 with loop.actuation on-sync "
+                             f"(the law predicts to the next SYNC), got {d_c:g}")
         for name, p in (("sensors.velocity.period_s", self.sensors.velocity.period_s),
                         ("sensors.spool.period_s", self.sensors.spool.period_s)):
             # a value left at its default follows the loop; a different explicit one is a conflict

@@ -205,10 +205,14 @@ class ControlCycle:
         self._velocity_from_encoder = cfg.sensors.velocity_source == "encoder"
         self.velocity_observer = VelocityObserver(cfg.sensors.velocity)
         self.spool_estimator = SpoolEstimator(cfg.sensors.spool)
-        # the delay the law's predictor assumes (0: off): the spool model switches each new
-        # command this long after its sample too, so that x4 is the spool *at* the sample and the
-        # predictor alone moves it d ahead (else the delay is counted twice)
+        # When the valve applies a command (loop.actuation): at the next SYNC (the law predicts to
+        # that instant, the horizon the shell passes) or on receipt, d = delay_compensation_s
+        # after its sample. The spool model switches each command at that same instant, so that
+        # x4 is the spool *at* the sample and the predictor alone moves it ahead (else the delay
+        # would be counted twice).
+        self.on_sync = cfg.loop.actuation == "on-sync"
         self._command_delay_s = cfg.controller.params.delay_compensation_s
+        self._default_horizon_s = self.period_s if self.on_sync else self._command_delay_s
         self._sensor_timeout = cfg.supervisor.sensor_timeout_cycles
         self._status_timeout = cfg.supervisor.valve_status_timeout_cycles
 
@@ -245,9 +249,13 @@ class ControlCycle:
         self._pending_target = 0.0
         self.commands_dropped = 0  # operator commands replaced by a later one in the same cycle
         self._watchdog_missed = False
-        self._applied_current_a = 0.0      # u[k-1]: sent in the previous cycle, acting now
-        self._previous_applied_a = 0.0     # u[k-2]: acting until t_{k-1} + delay
-        self._t_previous_s = math.nan      # t_{k-1}: the previous compute's sample time
+        # the valve's input, as the daemon knows it (a withheld or unsent command changes nothing):
+        self._sent_a = 0.0             # the last VALVE_CMD current that went out
+        self._sent_before_a = 0.0      # the one before it (restored when a command is withheld)
+        self._acting_a = 0.0           # on-sync: applied at this cycle's SYNC; on-receipt: since t_{k-1} + d
+        self._cmd_counter_before = 0   # VALVE_CMD alive counter before this cycle's command
+        self.withheld_commands = 0     # commands not sent: not ready before the next SYNC, or refused by the bus
+        self._t_previous_s = math.nan  # t_{k-1}: the previous compute's sample time
         self._last_law_a = 0.0
         self.held_cycles = 0
         self._engaged = False
@@ -514,20 +522,26 @@ class ControlCycle:
             self._max_cycle_ns = cycle_ns
         self.deadline_misses = deadline_misses
 
-    def compute(self, t_s: float, now_ns: int) -> bytes:
+    def compute(self, t_s: float, now_ns: int, horizon_s: float | None = None) -> bytes:
         """Close the sample window, run estimators, law and supervisor; returns VALVE_CMD.
 
-        ``t_s`` is the control time of this cycle's samples (cycle index x period). The due
-        telemetry frames are in :attr:`outbox` afterwards. Never raises: an unexpected error
-        trips the supervisor (INTERNAL_ERROR) and the fail-safe command is returned.
+        ``t_s`` [s] is the control time of this cycle's samples: the instant SYNC went out
+        (lockstep: cycle index x period; realtime: the SYNC's send time on the loop's clock).
+        ``horizon_s`` [s]: from ``t_s`` to the instant this command takes effect -- on-sync the
+        next SYNC's deadline (the realtime shell measures it per cycle), on-receipt the
+        configured ``delay_compensation_s``; None: the nominal one (period, or that delay). The
+        due telemetry frames are in :attr:`outbox` afterwards. Never raises: an unexpected error
+        trips the supervisor (INTERNAL_ERROR) and the fail-safe command is returned. If the
+        shell does not send the returned command, it calls :meth:`command_withheld`.
         """
         self._window_open = False
         self._status_due_late = self._status_expected and not self._vs_fresh
         self._t_cycle_s = t_s
         self.outbox.clear()
         self.cycles += 1
+        self._cmd_counter_before = self._cmd_counter
         try:
-            return self._compute(t_s, now_ns)
+            return self._compute(t_s, now_ns, self._default_horizon_s if horizon_s is None else horizon_s)
         except Exception as exc:  # noqa: BLE001 -- a bug must end in fail-safe, not a dead loop
             if not self.internal_error:
                 self.internal_error = f"{type(exc).__name__}: {exc}"
@@ -545,7 +559,7 @@ class ControlCycle:
             self.outbox.clear()
             return self.failsafe_payload()
 
-    def _compute(self, t_s: float, now_ns: int) -> bytes:
+    def _compute(self, t_s: float, now_ns: int, horizon_s: float) -> bytes:
         inp = self.inputs
         sup = self.supervisor
         # -- sample ages and values for the supervisor ----------------------------------------
@@ -593,11 +607,25 @@ class ControlCycle:
         else:
             velocity_mps = v_obs
         spool = self.spool_estimator
-        delay_s = self._command_delay_s
-        if delay_s > 0.0 and t_s > self._t_previous_s + delay_s:  # (False on the first cycle: nan)
-            # u[k-2] acted until its successor landed at t_{k-1} + d, then u[k-1] until t_k
-            spool.update(self._t_previous_s + delay_s, self._previous_applied_a)
-        spool_m = spool.update(t_s, self._applied_current_a, self._spool_meas_m if vs_fresh else None)
+        acted_a = self._acting_a           # what drove the valve before the last command took effect
+        self._acting_a = self._sent_a      # the last command sent: in effect from this SYNC (on-sync)
+        meas = self._spool_meas_m if vs_fresh else None
+        if self.on_sync:  # u[k-2] acted over [t_{k-1}, t_k); u[k-1] is applied at t_k
+            spool_m = spool.update(t_s, acted_a, meas)
+        else:
+            delay_s = self._command_delay_s
+            if delay_s > 0.0 and t_s > self._t_previous_s + delay_s:  # (False on the first cycle: nan)
+                # u[k-2] acted until its successor landed at t_{k-1} + d, then u[k-1] until t_k
+                spool.update(self._t_previous_s + delay_s, acted_a)
+            spool_m = spool.update(t_s, self._acting_a, meas)
+        # the adaptation's step is the real interval between samples (a dropped realtime slot
+        # is a longer one), bounded; the nominal period where it is that up to rounding
+        dt_s = t_s - self._t_previous_s
+        period_s = self.period_s
+        if not dt_s > 0.0 or abs(dt_s - period_s) <= 1e-9 * period_s:
+            dt_s = period_s
+        elif dt_s > 3.0 * period_s:
+            dt_s = 3.0 * period_s
         self._t_previous_s = t_s
         self.velocity_mps = velocity_mps
         self.spool_m = spool_m
@@ -612,7 +640,7 @@ class ControlCycle:
             ref = self._filter.ref(t_s)  # type: ignore[union-attr]
             self.desired_m = ref[0]
             if enc_fresh and pres_fresh:
-                u_a = self.controller.step(position_m, velocity_mps, load_pressure_pa, spool_m, ref, self.period_s)
+                u_a = self.controller.step(position_m, velocity_mps, load_pressure_pa, spool_m, ref, dt_s, horizon_s)
                 self._last_law_a = u_a
                 law_ran = True
                 self.error_m = e = position_m - ref[0]
@@ -706,8 +734,8 @@ class ControlCycle:
         self._filter.start(t_s, ctrl.lemma1_initial_derivs(position_m, velocity_mps, load_pressure_pa, spool_m))
         self._switch_pending = False
         self._last_law_a = 0.0
-        # the reset forgot the last command; the one sent last cycle acts until this one lands
-        ctrl.note_applied_current(self._applied_current_a)
+        # the reset forgot the last command; the one in effect acts until this one lands
+        ctrl.note_applied_current(self._acting_a)
         self._engaged = True
 
     def _new_filter(self, motion) -> InitialisationFilter:
@@ -745,12 +773,29 @@ class ControlCycle:
         self._switch_pending = False
 
     def _note_sent(self, current_a: float) -> None:
-        """The command of this cycle is ``current_a`` [A]: shift the estimator's command history
-        (u[k-2] <- u[k-1] <- u[k]) and tell the law what was really sent (held cycles, 0 A before
-        Enable and in SAFE, the clamp), which its delay predictor integrates next cycle."""
-        self._previous_applied_a = self._applied_current_a
-        self._applied_current_a = current_a
+        """The command of this cycle is ``current_a`` [A]: the valve's next input, and the law
+        is told what is really sent (held cycles, 0 A before Enable and in SAFE, the clamp),
+        which its predictor integrates next cycle. :meth:`command_withheld` takes it back."""
+        self._sent_before_a = self._sent_a
+        self._sent_a = current_a
         self.controller.note_applied_current(current_a)
+
+    @property
+    def command_drives(self) -> bool:
+        """The last command drives the valve (Enable 1, no fail-safe request). Only such a
+        command may be withheld when late: one that disables or requests the fail-safe goes
+        out late rather than never."""
+        return self.supervisor.drive
+
+    def command_withheld(self) -> None:
+        """The shell did not send this cycle's VALVE_CMD (not ready before the next SYNC, or
+        the bus refused it): the valve keeps the previous command, so the core's record of it,
+        the law's predictor input and the alive counter are put back (the next command carries
+        the counter this one would have used: no gap at the valve driver)."""
+        self._sent_a = self._sent_before_a
+        self._cmd_counter = self._cmd_counter_before
+        self.controller.note_applied_current(self._sent_a)
+        self.withheld_commands += 1
 
     # ------------------------------------------------------------------ frames out
     def _encode_command(self, enable: int, failsafe: int, current_a: float) -> bytes:
@@ -764,7 +809,7 @@ class ControlCycle:
 
     def failsafe_payload(self) -> bytes:
         """VALVE_CMD with Enable 0, FailSafe 1, current 0 (next alive counter)."""
-        self._applied_current_a = 0.0
+        self._sent_a = 0.0
         return self._encode_command(0, 1, 0.0)
 
     def _queue_telemetry(self, k: int) -> None:
@@ -856,6 +901,7 @@ class ControlCycle:
             "final_window_s": min(FINAL_WINDOW_S, filled * self.period_s),
             "lost_frames": {ck.codec.name: ck.lost for ck in self.checkers.values() if ck.lost},
             "held_cycles": self.held_cycles,
+            "withheld_commands": self.withheld_commands,
             "late_frames": self.late_frames,
             "status_after_compute": self.status_after_compute,
             "surplus_frames": self.surplus_frames,

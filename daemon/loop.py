@@ -8,11 +8,26 @@ moves frames between the bus and the core, keeps time, and talks to systemd:
 
 ``lockstep`` -- wait for the cycle's samples (at most ``loop.sensor_timeout_s`` of wall-clock
 time; after that the cycle runs with the samples missing, which the supervisor counts). Control
-time is ``k * period_s`` whatever the wall clock does: deterministic, used by the tests and by the
-VM stage where Python runs ~20x slower. The emulator must run in lockstep too.
+time is ``k * period_s`` whatever the wall clock does, and each command takes effect one period
+after its samples: deterministic, used by the tests and by the VM stage where Python runs ~20x
+slower. The emulator must run in lockstep too.
+
+Actuation (``loop.actuation``, what the valve driver does): ``on-sync`` -- the driver applies the
+VALVE_CMD it received after SYNC k at SYNC k+1, the instant the next samples are latched
+(CANopen synchronous RPDO), so the delay from samples to actuation is exactly the SYNC interval,
+and the law computes the command for the state predicted at the next deadline (``horizon_s``).
+VALVE_CMD k goes out on the same socket before SYNC k+1, so it cannot arrive after it. A
+driving command that is not ready ``loop.command_guard_s`` before the next deadline is
+*withheld*, not sent late (the valve holds the previous one, and the core knows it: its
+predictor and spool model use what the valve really applies); a command that disables or asks
+for the fail-safe always goes out. ``on-receipt`` -- the driver applies each command when it
+arrives; the law predicts the configured ``delay_compensation_s``.
 
 ``realtime`` -- cycle ``k`` starts at the absolute deadline ``t0 + k * period`` of
 ``time.monotonic_ns`` (no accumulated drift: a late cycle does not shift the later ones). The
+control time of a cycle is the instant its SYNC was actually sent (``t_sync - t0``: the sensors
+latch then, so a late SYNC is a late sample; reference, filter and adaptation are evaluated
+there), and the prediction horizon is the interval from it to the next deadline. The
 samples are awaited until ``loop.sample_window_s`` after SYNC; the idle rest of the period is
 spent in ``bus.recv`` (operator frames, heartbeats) until ``loop.spin_s`` before the next
 deadline, then a short busy-wait. A cycle whose VALVE_CMD leaves after the next deadline is a
@@ -137,6 +152,7 @@ class LoopTiming:
 
     deadline_misses: int = 0
     skipped_cycles: int = 0
+    withheld_commands: int = 0
     watchdog_misses: int = 0
     max_cycle_ns: int = 0
     max_compute_ns: int = 0
@@ -154,6 +170,7 @@ class LoopTiming:
         return {
             "mode": mode, "period_s": period_s, "cycles": self.cycle.n,
             "deadline_misses": self.deadline_misses, "skipped_cycles": self.skipped_cycles,
+            "withheld_commands": self.withheld_commands,
             "watchdog_misses": self.watchdog_misses,
             "max_cycle_s": self.max_cycle_ns * 1e-9, "max_compute_s": self.max_compute_ns * 1e-9,
             "max_jitter_s": self.max_jitter_ns * 1e-9,
@@ -186,8 +203,9 @@ class DaemonLoop:
     notifier : Notifier
         sd_notify sender (a disabled one outside systemd).
     timing : {"lockstep", "realtime"}
-    sensor_timeout_s, sample_window_s, spin_s, watchdog_s : float
-        See the module docstring (``loop:`` section of the config).
+    sensor_timeout_s, sample_window_s, spin_s, watchdog_s, command_guard_s : float
+        See the module docstring (``loop:`` section of the config). The actuation mode is the
+        core's (``core.on_sync``, from ``loop.actuation``).
     clock_ns : callable
         The monotonic clock [ns] (``time.monotonic_ns``); the only clock this module reads.
     record_timing : bool
@@ -202,7 +220,7 @@ class DaemonLoop:
 
     def __init__(self, core: ControlCycle, bus: can.BusABC, notifier: Notifier, *, timing: str,
                  sensor_timeout_s: float, sample_window_s: float, spin_s: float, watchdog_s: float,
-                 clock_ns: Callable[[], int] = time.monotonic_ns, record_timing: bool = False,
+                 command_guard_s: float = 5e-5, clock_ns: Callable[[], int] = time.monotonic_ns, record_timing: bool = False,
                  record_capacity: int = 200_000,
                  on_cycle: Callable[[ControlCycle], None] | None = None) -> None:
         if timing not in ("lockstep", "realtime"):
@@ -216,6 +234,8 @@ class DaemonLoop:
         self.sample_window_ns = int(sample_window_s * 1e9)
         self.spin_ns = int(spin_s * 1e9)
         self.watchdog_ns = int(watchdog_s * 1e9)
+        self.command_guard_ns = int(command_guard_s * 1e9)
+        self._t_origin_ns = 0  # realtime: the first deadline, control time 0
         self.clock_ns = clock_ns
         self.record_timing = record_timing
         self.timing = LoopTiming(records=TimingRecords(record_capacity) if record_timing else None)
@@ -256,10 +276,12 @@ class DaemonLoop:
         return True
 
     def _send_command(self, payload: bytes) -> None:
-        """VALVE_CMD: a few failed sends in a row mean the valve is no longer commanded -> SAFE."""
+        """VALVE_CMD: a refused send is a withheld command (the valve keeps the previous one);
+        a few in a row mean the valve is no longer commanded -> SAFE."""
         if self._send(self._cmd_msg, payload):
             self._cmd_send_failures = 0
             return
+        self.core.command_withheld()
         self._cmd_send_failures += 1
         if self._cmd_send_failures == COMMAND_SEND_FAILURES_TO_SAFE:
             self.core.command_send_failed(self.last_send_error)
@@ -384,6 +406,7 @@ class DaemonLoop:
         period_ns = self.period_ns
         spin_ns = self.spin_ns
         t0 = clock() + period_ns  # first deadline one period ahead: time to settle
+        self._t_origin_ns = t0
         k = 0
         while not self._stop:
             if max_cycles is not None and k >= max_cycles:
@@ -422,12 +445,27 @@ class DaemonLoop:
         return False
 
     def _compute_and_command(self, k: int, t_sync: int, deadline_ns: int | None) -> None:
-        """The end of every cycle in both timing modes: law, VALVE_CMD, timing, telemetry."""
+        """The end of every cycle in both timing modes: law, VALVE_CMD, timing, telemetry.
+
+        Lockstep (``deadline_ns`` None): control time ``k T``, nominal horizon. Realtime: the
+        SYNC's send time and, on-sync, the interval to the next deadline; a driving command
+        not ready ``command_guard`` before that deadline is withheld."""
         clock = self.clock_ns
+        core = self.core
         t_in = clock()
-        payload = self.core.compute(k * self.core.period_s, t_in)
+        if deadline_ns is None:
+            payload = core.compute(k * core.period_s, t_in)
+        else:
+            next_deadline = deadline_ns + self.period_ns
+            horizon_s = (next_deadline - t_sync) * 1e-9 if core.on_sync else None
+            payload = core.compute((t_sync - self._t_origin_ns) * 1e-9, t_in, horizon_s)
         t_core = clock()
-        self._send_command(payload)
+        if (deadline_ns is not None and core.on_sync and core.command_drives
+                and t_core > next_deadline - self.command_guard_ns):
+            core.command_withheld()  # too late for its SYNC: the valve keeps the previous command
+            self.timing.withheld_commands += 1
+        else:
+            self._send_command(payload)
         t_out = clock()
         self._account(k, t_sync, t_in, t_core, t_out, deadline_ns=deadline_ns)
         self._after_compute(t_out)
@@ -524,7 +562,8 @@ def run_with_emulator(daemon_cfg, emulator_cfg, *, channel: str | None = None, c
     lp = dcfg.loop
     loop = DaemonLoop(core, daemon_bus, notifier or Notifier(None), timing=lp.timing,
                       sensor_timeout_s=lp.sensor_timeout_s, sample_window_s=lp.sample_window_s,
-                      spin_s=lp.spin_s, watchdog_s=lp.watchdog_s, record_timing=record_timing)
+                      spin_s=lp.spin_s, watchdog_s=lp.watchdog_s, command_guard_s=lp.command_guard_s,
+                      record_timing=record_timing)
     try:
         result = loop.run(max_cycles if max_cycles is not None else lp.max_cycles)
     finally:

@@ -36,8 +36,9 @@ class TimingConfig:
     realtime_max_step_s: float = spec(0.001, gt=0.0, le=0.01,
                                       doc="realtime: the plant is advanced in chunks of at most this [s]")
     command_delay_s: float = spec(0.0, ge=0.0,
-                                  doc="lockstep: a VALVE_CMD takes effect this long after its cycle's SYNC, "
-                                      "0 <= d < period_s (a rig's bus frames + compute) [s]")
+                                  doc="lockstep, valve_driver.apply_mode on-receipt: a VALVE_CMD takes effect "
+                                      "this long after its cycle's SYNC, 0 <= d < period_s (a rig's bus frames "
+                                      "+ compute) [s]")
 
     def __post_init__(self) -> None:
         if not self.command_delay_s < self.period_s:
@@ -61,6 +62,9 @@ class EmulatorConfig:
     scenario: ScenarioConfig = ScenarioConfig()
 
     def __post_init__(self) -> None:
+        if self.timing.command_delay_s and self.valve_driver.apply_mode == "on-sync":
+            raise ValueError(f"timing.command_delay_s: must be 0 with valve_driver.apply_mode on-sync (a command "
+                             f"takes effect at the next SYNC), got {self.timing.command_delay_s:g}")
         p = self.plant
         if not p.position_min_m <= self.initial_position_m <= p.position_max_m:
             raise ValueError(f"initial_position_m: {self.initial_position_m} is outside the stroke "

@@ -1,25 +1,31 @@
 """The emulator's bus shell: the rig's encoder, pressure node and valve driver on one CAN bus.
 
 Receives SYNC and VALVE_CMD (kernel-side receive filters where the interface supports them) and
-answers each valid SYNC with ENCODER and PRESSURE frames sampled at the SYNC, VALVE_STATUS on
-every 5th SYNC (SYNC counter 0, 5, 10) and on every valve-driver state change, and heartbeats
-(HB_ENCODER, HB_PRESSURE_NODE, HB_VALVE_DRIVER) every ``heartbeat_period_s`` of wall time. Every
-frame carries its alive counter and CRC (the contract codecs fill them in).
+answers each valid SYNC with frames sampled at the SYNC: VALVE_STATUS first when it is due --
+every 5th SYNC (SYNC counter 0, 5, 10) and the first SYNC after a valve-driver state change
+(never at another time: what the daemon counts cannot depend on scheduling) -- then ENCODER and
+PRESSURE. Heartbeats (HB_ENCODER, HB_PRESSURE_NODE, HB_VALVE_DRIVER) every
+``heartbeat_period_s``: of wall time in realtime, of SYNCs in lockstep. Every frame carries its
+alive counter and CRC (the contract codecs fill them in).
+
+The valve driver's ``apply_mode`` (:mod:`.valve_driver`): ``on-sync`` -- a VALVE_CMD received
+after SYNC k takes effect at SYNC k+1, after the plant has run the period on the previous
+command and the samples are taken; ``on-receipt`` -- it takes effect when it arrives.
 
 Timing modes (``timing.mode``):
 
 * ``realtime``: emulator time is wall time since start; the plant is advanced to the wall clock
   (in chunks of at most ``realtime_max_step_s``) on every received frame and every idle wake-up.
 * ``lockstep``: the plant advances exactly one ``period_s`` per valid SYNC (the first SYNC is
-  t = 0), so a run is deterministic and independent of CPU speed. With
-  ``timing.command_delay_s = d > 0`` the first VALVE_CMD after a SYNC first advances the plant by
-  ``d`` under the old current, then takes effect; the next SYNC completes the period (the
-  transport delay of a rig's bus and compute; ``d = 0``: the command acts at the sample
-  instant). The valve driver's command
-  timeout runs on emulator time; in addition, when no SYNC or VALVE_CMD arrives for
-  ``lockstep_wall_timeout_s`` of wall time the driver goes fail-safe (COMMAND_TIMEOUT) and, as
-  long as the bus stays silent, VALVE_STATUS is sent with every heartbeat: a killed daemon is
-  visible in a candump log.
+  t = 0), so a run is deterministic and independent of CPU speed: the frames it sends are a
+  pure function of the frames it receives. On-receipt with ``timing.command_delay_s = d > 0``
+  the first VALVE_CMD after a SYNC first advances the plant by ``d`` under the old current,
+  then takes effect; the next SYNC completes the period (``d = 0``: the command acts at the
+  sample instant, the paper's ideal loop). The valve driver's command timeout runs on emulator
+  time; in addition, when no SYNC or VALVE_CMD arrives for ``lockstep_wall_timeout_s`` of wall
+  time the driver goes fail-safe (COMMAND_TIMEOUT) and, as long as the bus stays silent,
+  heartbeats and VALVE_STATUS are sent every ``heartbeat_period_s`` of wall time: a killed
+  daemon is visible in a candump log.
 
 All physics, sensors, the valve driver and the scenario are the pure modules of this package;
 this module only moves frames and time.
@@ -102,6 +108,8 @@ class EmulatorNode:
         self._hb_period_ns = round(cfg.heartbeat_period_s * 1e9)
         self._wall_timeout_ns = round(cfg.timing.lockstep_wall_timeout_s * 1e9)
         self._delay_ns = round(cfg.timing.command_delay_s * 1e9) if self.lockstep else 0
+        # lockstep heartbeats are paced by SYNCs (deterministic); by the wall clock when silent
+        self._hb_every_syncs = max(1, round(cfg.heartbeat_period_s / cfg.timing.period_s))
 
         # pure parts
         self.scenario = Scenario(cfg.scenario)
@@ -197,6 +205,7 @@ class EmulatorNode:
             self.send_errors += 1
 
     def _send_status(self, wall_s: float) -> None:
+        self._transitions_seen = self.driver.transitions  # this frame reports the present state
         out = self.plant.outputs(self.state)
         spool = self.sensors.sample_spool(out, self.t_s)
         if spool is None:  # LVDT dropout: the driver's status frame is missing
@@ -210,11 +219,6 @@ class EmulatorNode:
         row[i_bits] = d.fault_bits
         self._send(self._sts.frame(wall_s))
 
-    def _after_driver_input(self, wall_s: float) -> None:
-        if self.driver.transitions != self._transitions_seen:
-            self._transitions_seen = self.driver.transitions
-            self._send_status(wall_s)
-
     def _on_sync(self, sync_counter: int, wall_ns: int) -> None:
         if self.lockstep:
             if self._first_sync:
@@ -222,13 +226,17 @@ class EmulatorNode:
             else:  # one period after the last SYNC (part of it may have run at the command)
                 self.sync_t_ns += self.period_ns
                 self.advance_to(self.sync_t_ns)
-        else:
+        else:  # the actual interval since the last SYNC, as on a rig
             self.advance_to(wall_ns - self._started_wall_ns)
         wall_s = wall_ns * 1e-9
-        self.driver.poll(self.t_ns)
-        self._after_driver_input(wall_s)
+        # on-sync the latched command takes effect now, at the sample instant; then the timeout
+        self.driver.on_sync(self.t_ns)
         self.cycles += 1
         self._synced_since_hb = True
+        # VALVE_STATUS first: in its slot, or right after a state change (the daemon has it
+        # before the samples it waits for, whatever the scheduling)
+        if sync_counter in _STATUS_SYNC_COUNTERS or self.driver.transitions != self._transitions_seen:
+            self._send_status(wall_s)
         t_s = self.t_s
         out = self.plant.outputs(self.state)
         enc = self.sensors.sample_encoder(out, t_s)
@@ -245,8 +253,8 @@ class EmulatorNode:
             row, (i_p1, i_p2, i_ps, i_f) = self._prs.row, self._ip
             row[i_p1], row[i_p2], row[i_ps], row[i_f] = prs.p1_pa, prs.p2_pa, prs.supply_pa, int(prs.fault)
             self._send(self._prs.frame(wall_s))
-        if sync_counter in _STATUS_SYNC_COUNTERS:
-            self._send_status(wall_s)
+        if self.lockstep and self.cycles % self._hb_every_syncs == 0:
+            self.send_heartbeats(NodeState.RUNNING, wall_s)
 
     def handle(self, msg: can.Message, wall_ns: int) -> None:
         """One received frame (anything but SYNC and VALVE_CMD is ignored)."""
@@ -262,7 +270,7 @@ class EmulatorNode:
             self._last_rx_wall_ns = wall_ns
             if not self.lockstep:
                 self.advance_to(wall_ns - self._started_wall_ns)
-            elif self._delay_ns and not self._first_sync:
+            elif self._delay_ns and not self._first_sync and not self.driver.on_sync_apply:
                 self.advance_to(self.sync_t_ns + self._delay_ns)  # old current until the command lands
             checker = self.cmd_checker
             reason = checker.check(msg.data, msg.dlc, self.t_ns)
@@ -271,19 +279,20 @@ class EmulatorNode:
                 self.driver.on_command(bool(v[self._i_enable]), bool(v[self._i_failsafe]), v[self._i_current], self.t_ns)
             else:
                 self.driver.on_rejected(reason, self.t_ns)
-            self._after_driver_input(wall_ns * 1e-9)
 
     def idle(self, wall_ns: int) -> None:
         """Periodic work between frames: real-time advance, timeouts, heartbeats."""
         wall_s = wall_ns * 1e-9
         if self.lockstep:
-            if (wall_ns - self._last_rx_wall_ns > self._wall_timeout_ns
-                    and self.driver.state in (ValveState.DISABLED, ValveState.ENABLED)):
+            silent = wall_ns - self._last_rx_wall_ns > self._wall_timeout_ns
+            if silent and self.driver.state in (ValveState.DISABLED, ValveState.ENABLED):
                 self.driver.timeout()
+                self._send_status(wall_s)  # no SYNC will come to carry the news
+            if not silent and not self._first_sync:
+                return  # heartbeats come with the SYNCs
         else:
             self.advance_to(wall_ns - self._started_wall_ns)
             self.driver.poll(self.t_ns)
-        self._after_driver_input(wall_s)
         if wall_ns >= self._next_hb_wall_ns:
             self._next_hb_wall_ns += self._hb_period_ns
             if self._next_hb_wall_ns <= wall_ns:  # we were suspended: do not burst
@@ -304,8 +313,9 @@ class EmulatorNode:
 
     def _idle_wait_s(self, wall_ns: int) -> float:
         until_hb = max(0, self._next_hb_wall_ns - wall_ns)
-        if self.lockstep:
-            return min(until_hb, self._wall_timeout_ns) * 1e-9 + 1e-4
+        if self.lockstep:  # wake for the silence timeout, then for the silent heartbeats
+            until_silent = max(0, self._last_rx_wall_ns + self._wall_timeout_ns - wall_ns)
+            return max(until_hb, until_silent) * 1e-9 + 1e-4
         return min(until_hb * 1e-9, 0.001)  # real time: poll the command timeout every ms
 
     def run(self, should_stop: Callable[[], bool]) -> None:

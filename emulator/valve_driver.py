@@ -4,6 +4,13 @@ Pure: the caller passes ``now_ns`` (any monotonic time base: emulator time in lo
 time in real time) and the outcome of the E2E check of each VALVE_CMD frame. Semantics
 (``docs/interfaces.md``, the DBC comments of VALVE_CMD / VALVE_STATUS):
 
+* when a command takes effect (``apply_mode``): ``on-sync`` (default; a CANopen synchronous
+  RPDO) -- a valid command received after SYNC k is checked and latched on receipt and applied
+  (Enable edge, current) at SYNC k+1 (:meth:`ValveDriver.on_sync`), the instant the next samples
+  are taken; a later one in the same period replaces it. The safe direction never waits: a
+  rejected frame or a FailSafe request acts on receipt and discards the latched command (it
+  came before the fault). ``on-receipt`` -- every command acts when it arrives (an
+  asynchronous driver);
 * the commanded current is applied only in ENABLED (saturated at the rated current);
 * FAILSAFE (coil current 0, spool to null or to the configured fail-safe offset) on: no valid
   command within ``command_timeout_s``, a command rejected by the E2E check (CRC, counter,
@@ -22,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Literal
 
 from hydrarc.config import spec
 from hydrarc.dbc.contract import ValveFaultBit, ValveState
@@ -38,6 +46,8 @@ class ValveDriverConfig:
     max_counter_jump: int = spec(2, ge=1, le=14, doc="largest accepted alive-counter step (2: one lost frame tolerated)")
     failsafe_spool_offset_m: float = spec(0.0, ge=-1e-3, le=1e-3,
                                           doc="spool position held in FAILSAFE/FAULT (0: null) [m]")
+    #: ``on-sync``: a command takes effect at the next SYNC; ``on-receipt``: when it arrives
+    apply_mode: Literal["on-sync", "on-receipt"] = "on-sync"
 
 
 class Event(IntEnum):
@@ -124,7 +134,8 @@ class ValveDriver:
     """
 
     __slots__ = ("config", "current_max_a", "state", "fault_bits", "coil_current_a",
-                 "spool_offset_m", "last_valid_ns", "transitions", "_armed", "_timeout_ns")
+                 "spool_offset_m", "last_valid_ns", "transitions", "_armed", "_timeout_ns",
+                 "on_sync_apply", "_latched", "_latched_enable", "_latched_current_a")
 
     def __init__(self, config: ValveDriverConfig | None = None, current_max_a: float = 0.1) -> None:
         self.config = config if config is not None else ValveDriverConfig()
@@ -135,14 +146,36 @@ class ValveDriver:
         self.coil_current_a = 0.0
         self.spool_offset_m = 0.0
         self.last_valid_ns: int | None = None
-        self.transitions = 0  #: number of state changes (the node sends a status frame on each)
+        self.transitions = 0  #: number of state changes (reported in the node's next SYNC answer)
         self._armed = False   # last valid command had Enable = 0 (and nothing bad since)
+        self.on_sync_apply = self.config.apply_mode == "on-sync"
+        self._latched = False  # on-sync: a valid command waits for the next SYNC
+        self._latched_enable = False
+        self._latched_current_a = 0.0
 
     # -- inputs -----------------------------------------------------------------------------
 
     def on_command(self, enable: bool, failsafe: bool, current_a: float, now_ns: int) -> ValveState:
-        """A VALVE_CMD frame that passed the E2E check, received at ``now_ns``."""
+        """A VALVE_CMD frame that passed the E2E check, received at ``now_ns``. On-sync a
+        command without FailSafe is latched for :meth:`on_sync`; the state is unchanged."""
         self.last_valid_ns = now_ns
+        if self.on_sync_apply and not failsafe:
+            self._latched = True
+            self._latched_enable = enable
+            self._latched_current_a = current_a
+            return self.state
+        self._latched = False
+        return self._apply_command(enable, failsafe, current_a)
+
+    def on_sync(self, now_ns: int) -> ValveState:
+        """A SYNC at ``now_ns``: on-sync, the latched command takes effect; then the command
+        timeout is checked (both modes; call it on every valid SYNC)."""
+        if self._latched:
+            self._latched = False
+            self._apply_command(self._latched_enable, False, self._latched_current_a)
+        return self.poll(now_ns)
+
+    def _apply_command(self, enable: bool, failsafe: bool, current_a: float) -> ValveState:
         if failsafe:
             event = Event.CMD_FAILSAFE
         elif not enable:
@@ -159,8 +192,10 @@ class ValveDriver:
         return self.state
 
     def on_rejected(self, reason: int, now_ns: int) -> ValveState:
-        """A VALVE_CMD frame rejected by the E2E check with ``reason`` (:class:`Reject`)."""
+        """A VALVE_CMD frame rejected by the E2E check with ``reason`` (:class:`Reject`): acts at
+        once in both modes, and a latched command (received before it) is discarded."""
         self._armed = False
+        self._latched = False
         return self._apply(Event.CMD_REJECTED, REJECT_BIT.get(reason, ValveFaultBit.COMMAND_DLC))
 
     def poll(self, now_ns: int) -> ValveState:
@@ -175,10 +210,12 @@ class ValveDriver:
         if self.last_valid_ns is None:
             return self.state
         self._armed = False
+        self._latched = False
         return self._apply(Event.TIMEOUT, ValveFaultBit.COMMAND_TIMEOUT)
 
     def inject_fault(self, bits: int = ValveFaultBit.DRIVER_INTERNAL) -> ValveState:
         """An internal driver fault (scenario injection): FAULT until restart."""
+        self._latched = False
         return self._apply(Event.DRIVER_FAULT, bits)
 
     # -- the machine ------------------------------------------------------------------------

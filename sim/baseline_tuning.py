@@ -6,17 +6,23 @@ Method (documented in ``docs/paper-reproduction.md``):
    ``Kq = (Cd w/sqrt rho) sqrt(Ps)``; the flow linearisation of the baseline cancels ``Kq``):
    valve lag, orifice, chamber compressibility, mass, sampled at ``T = 1 ms`` with a
    zero-order hold, the baseline's high-pass pressure feedback and integrator as discrete
-   states. :func:`gain_margin` scales the feedback part of the controller by ``g`` and finds
-   the largest ``g`` with all closed-loop eigenvalues inside the unit circle (bisection).
-   A candidate is admissible if ``g_max >= 2`` (a 6 dB gain margin, the usual requirement).
+   states, and -- for the rig's ``on-sync`` actuation, the default -- the one period of
+   transport delay between the samples and the command taking effect (an extra ``z^-1``
+   between the controller output and the hold: ``u[k]`` computed from the samples at ``t_k``
+   acts over ``[t_{k+1}, t_{k+2})``). ``--actuation on-receipt`` drops it (the paper's ideal
+   loop, ``delay_s = 0``, on which the gains were first tuned). :func:`gain_margin` scales the
+   feedback part of the controller by ``g`` and finds the largest ``g`` with all closed-loop
+   eigenvalues inside the unit circle (bisection). A candidate is admissible if ``g_max >= 2``
+   (a 6 dB gain margin, the usual requirement).
 2. **Search on the offline nonlinear model.** For every admissible ``(Kx, Kp, Ki)`` of a grid,
    the four paper scenarios (shortened to 2 s; the first second holds every transient) run on
-   the paper's reduced plant with ideal sensors; the objective is the geometric mean over the
-   scenarios of the maximum tracking error (each scenario counts equally, whatever its scale).
+   the paper's reduced plant with ideal sensors and the same actuation as the linear model
+   (``SimConfig(actuation=...)``); the objective is the geometric mean over the scenarios of
+   the maximum tracking error (each scenario counts equally, whatever its scale).
 
 The winner is the default of :class:`hydrarc.daemon.control.params.BaselineParams`.
 
-    .venv/bin/python -m hydrarc.sim.baseline_tuning [--quick]
+    .venv/bin/python -m hydrarc.sim.baseline_tuning [--quick] [--actuation on-sync|on-receipt]
 """
 
 from __future__ import annotations
@@ -33,13 +39,22 @@ from hydrarc.daemon.trajectory.filter import expm
 __all__ = ["closed_loop_matrix", "gain_margin", "search"]
 
 
-def closed_loop_matrix(bp: BaselineParams, pc: LawPlantConstants, period_s: float, loop_gain: float = 1.0) -> np.ndarray:
+ACTUATIONS = ("on-sync", "on-receipt")
+
+
+def closed_loop_matrix(bp: BaselineParams, pc: LawPlantConstants, period_s: float, loop_gain: float = 1.0,
+                       actuation: str = "on-sync") -> np.ndarray:
     """Discrete closed-loop state matrix of the linearised baseline loop (regulation, ref = 0).
 
     State ``z = [x, v, PL, xv, hp_prev, PL_prev, I]`` scaled as ``[1e-3 m, 0.1 m/s, 1e6 Pa,
     1e-4 m, 1e6 Pa, 1e6 Pa, 1e-5 m s]`` for conditioning; ``loop_gain`` multiplies the
-    controller's feedback current.
+    controller's feedback current. ``actuation="on-sync"`` appends the held command ``u[k-1]``
+    (scaled 1e-3 A) as an eighth state: the plant integrates ``[t_k, t_{k+1})`` on the command
+    computed one period earlier (the simulator's and the rig's on-sync scheme).
+    ``"on-receipt"`` is the delay-free loop (on-receipt with ``delay_s = 0``): 7 states.
     """
+    if actuation not in ACTUATIONS:
+        raise ValueError(f"actuation: one of {ACTUATIONS}, got {actuation!r}")
     m, a, b = pc.mass_kg, pc.ram_area_m2, pc.viscous_n_s_per_m
     comp, ctm = pc.four_beta_e_over_vt_pa_per_m3, pc.leakage_m5_per_n_s
     kq = pc.cd_w_over_sqrt_rho * math.sqrt(pc.supply_pa)
@@ -58,18 +73,27 @@ def closed_loop_matrix(bp: BaselineParams, pc: LawPlantConstants, period_s: floa
     aug[:4, 4] = bcs * period_s
     e = expm(aug)
     phi, gam = e[:4, :4], e[:4, 4]
+    delayed = actuation == "on-sync"
+    n = 8 if delayed else 7
+    su = 1e-3  # scale of the held-command state [A]
     # controller: hp = a_hp hp_prev + PL - PL_prev; v_cmd = -Kx x + Ki I - Kp hp; i = A v_cmd/(Kv Kq)
     a_hp = math.exp(-period_s / bp.pressure_highpass_s)
     sx, sp, si = 1e-3, 1e6, 1e-5
     ig = loop_gain * a / (kv * kq)
+    eye = np.eye(n)
     # hp[k] as a row over z (scaled units of 1e6 Pa)
-    hp_row = np.array([0.0, 0.0, 1.0, 0.0, a_hp, -1.0, 0.0])
-    i_row = ig * (-bp.position_gain_per_s * sx * np.eye(7)[0]
-                  + bp.integral_gain_per_s2 * si * np.eye(7)[6]
-                  - bp.pressure_feedback_m_per_s_per_pa * sp * hp_row)
-    cl = np.zeros((7, 7))
+    hp_row = np.zeros(n)
+    hp_row[[2, 4, 5]] = (1.0, a_hp, -1.0)
+    i_row = ig * (-bp.position_gain_per_s * sx * eye[0]
+                  + bp.integral_gain_per_s2 * si * eye[6]
+                  - bp.pressure_feedback_m_per_s_per_pa * sp * hp_row)  # u[k] [A] over z[k]
+    cl = np.zeros((n, n))
     cl[:4, :4] = phi
-    cl[:4, :] += np.outer(gam, i_row)
+    if delayed:  # the plant runs on u[k-1] (state 7); u[k] is stored for the next period
+        cl[:4, 7] = gam * su
+        cl[7, :] = i_row / su
+    else:  # the plant runs on u[k]
+        cl[:4, :] += np.outer(gam, i_row)
     cl[4, :] = hp_row
     cl[5, 2] = 1.0
     cl[6, 6] = 1.0
@@ -77,12 +101,15 @@ def closed_loop_matrix(bp: BaselineParams, pc: LawPlantConstants, period_s: floa
     return cl
 
 
-def gain_margin(bp: BaselineParams, pc: LawPlantConstants, period_s: float = 1e-3) -> float:
+def gain_margin(bp: BaselineParams, pc: LawPlantConstants, period_s: float = 1e-3,
+                actuation: str = "on-sync") -> float:
     """Largest loop-gain multiplier with a stable linearised loop (0 if unstable at 1)."""
-    n = 7 if bp.integral_gain_per_s2 > 0.0 else 6  # without Ki the integrator state is decoupled
+    n = 8 if actuation == "on-sync" else 7
+    # without Ki the integrator state (index 6) is decoupled (eigenvalue 1): leave it out
+    keep = [i for i in range(n) if i != 6 or bp.integral_gain_per_s2 > 0.0]
 
     def stable(g: float) -> bool:
-        cl = closed_loop_matrix(bp, pc, period_s, g)[:n, :n]
+        cl = closed_loop_matrix(bp, pc, period_s, g, actuation)[np.ix_(keep, keep)]
         return float(np.max(np.abs(np.linalg.eigvals(cl)))) < 1.0
 
     if not stable(1.0):
@@ -98,10 +125,11 @@ def gain_margin(bp: BaselineParams, pc: LawPlantConstants, period_s: float = 1e-
     return lo
 
 
-def _objective(bp: BaselineParams, duration_s: float) -> tuple[float, dict[str, float]]:
+def _objective(bp: BaselineParams, duration_s: float, actuation: str = "on-sync") -> tuple[float, dict[str, float]]:
     from hydrarc.sim.runner import SCENARIOS, SimConfig, simulate, summarize
 
-    cfg = SimConfig(controller=ControllerParams(baseline=bp))
+    # on-receipt with delay_s = 0 is the ideal loop the linear model's "on-receipt" describes
+    cfg = SimConfig(actuation=actuation, controller=ControllerParams(baseline=bp))
     maxima = {}
     for name in SCENARIOS:
         s = summarize(simulate(name, "baseline", cfg, duration_s=duration_s))
@@ -110,46 +138,76 @@ def _objective(bp: BaselineParams, duration_s: float) -> tuple[float, dict[str, 
     return geo, maxima
 
 
-def search(quick: bool = False, duration_s: float = 2.0) -> list[tuple[float, BaselineParams, float, dict]]:
-    """Grid search (see module docstring); returns (objective, params, gain margin, maxima) sorted."""
-    pc = LawPlantConstants()
+def _grid(kxs, kps, kis_rel, thps, pc: LawPlantConstants, duration_s: float,
+          actuation: str) -> list[tuple[float, BaselineParams, float, dict]]:
     base = BaselineParams()
+    out = []
+    for kx in kxs:
+        for kp in kps:
+            for ki_rel in kis_rel:
+                for thp in thps:
+                    bp = dataclasses.replace(base, position_gain_per_s=kx, pressure_feedback_m_per_s_per_pa=kp,
+                                             integral_gain_per_s2=ki_rel * kx * kx, pressure_highpass_s=thp)
+                    gm = gain_margin(bp, pc, actuation=actuation)
+                    if gm < 2.0:
+                        continue
+                    geo, maxima = _objective(bp, duration_s, actuation)
+                    out.append((geo, bp, gm, maxima))
+    return out
+
+
+def search(quick: bool = False, duration_s: float = 2.0, actuation: str = "on-sync",
+           refine: bool = True) -> list[tuple[float, BaselineParams, float, dict]]:
+    """Grid search (see module docstring); returns (objective, params, gain margin, maxima) sorted.
+
+    Stage 1 is the coarse grid the ideal-loop tuning used. With ``refine`` (not with ``quick``)
+    a finer grid around the stage-1 winner follows: with the one-period delay the admissible
+    region shrinks to ``Kp ~ 0.5-2e-8``, and the coarse grid's Kp steps (1e-8, 2e-8, ...) only
+    touch its edge, so the coarse winner is an artefact of the grid, not of the loop.
+    """
+    pc = LawPlantConstants()
     kxs = (70.0, 150.0, 300.0) if quick else (50.0, 100.0, 150.0, 220.0, 300.0, 400.0, 550.0)
     kps = (2e-8, 4e-8) if quick else (1e-8, 2e-8, 4e-8, 6e-8, 8e-8, 1.2e-7)
     kis = (0.0,) if quick else (0.0, 0.1)
     thps = (0.2,) if quick else (0.05, 0.2, 1.0)
-    out = []
-    for kx in kxs:
-        for kp in kps:
-            for ki_rel in kis:
-                for thp in thps:
-                    bp = dataclasses.replace(base, position_gain_per_s=kx, pressure_feedback_m_per_s_per_pa=kp,
-                                             integral_gain_per_s2=ki_rel * kx * kx, pressure_highpass_s=thp)
-                    gm = gain_margin(bp, pc)
-                    if gm < 2.0:
-                        continue
-                    geo, maxima = _objective(bp, duration_s)
-                    out.append((geo, bp, gm, maxima))
+    out = _grid(kxs, kps, kis, thps, pc, duration_s, actuation)
+    if refine and not quick and out:
+        best = min(out, key=lambda r: r[0])[1]
+        kx0, kp0 = best.position_gain_per_s, best.pressure_feedback_m_per_s_per_pa
+        seen = {(r[1].position_gain_per_s, r[1].pressure_feedback_m_per_s_per_pa, r[1].integral_gain_per_s2,
+                 r[1].pressure_highpass_s) for r in out}
+        fine = _grid(tuple(round(kx0 * f) for f in (0.7, 0.85, 1.0, 1.2, 1.4)),
+                     tuple(round(kp0 * f, 12) for f in (0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0)),
+                     (0.0, 0.05, 0.1), (0.02, 0.05, 0.1, 0.2, 0.5, 1.0), pc, duration_s, actuation)
+        out += [r for r in fine if (r[1].position_gain_per_s, r[1].pressure_feedback_m_per_s_per_pa,
+                                    r[1].integral_gain_per_s2, r[1].pressure_highpass_s) not in seen]
     out.sort(key=lambda r: r[0])
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description="Tune the baseline: 6 dB linear gain margin + offline search")
-    ap.add_argument("--quick", action="store_true", help="a 6-point grid instead of 252 points")
+    ap.add_argument("--quick", action="store_true", help="a 6-point grid instead of 252 points (no refinement)")
+    ap.add_argument("--no-refine", action="store_true",
+                    help="the coarse 252-point grid only (how the ideal-loop defaults were found)")
+    ap.add_argument("--actuation", choices=ACTUATIONS, default="on-sync",
+                    help="loop to tune on: one period of delay (on-sync, the rig's, default) or none "
+                         "(on-receipt with delay 0, the paper's ideal loop)")
     args = ap.parse_args()
     pc = LawPlantConstants()
-    print("linear gain margin (x) of P + velocity FF + dynamic pressure feedback at T = 1 ms:")
+    print(f"linear gain margin (x) of P + velocity FF + dynamic pressure feedback at T = 1 ms, {args.actuation}:")
     print("   Kx \\ Kp " + " ".join(f"{kp:9.1e}" for kp in (0.0, 0.5e-8, 1e-8, 2e-8, 3e-8, 4e-8)))
     for kx in (10.0, 20.0, 40.0, 70.0, 100.0, 150.0):
         row = []
         for kp in (0.0, 0.5e-8, 1e-8, 2e-8, 3e-8, 4e-8):
             bp = dataclasses.replace(BaselineParams(), position_gain_per_s=kx, pressure_feedback_m_per_s_per_pa=kp,
                                      integral_gain_per_s2=0.0)
-            row.append(gain_margin(bp, pc))
+            row.append(gain_margin(bp, pc, actuation=args.actuation))
         print(f"  {kx:6.0f}    " + " ".join(f"{g:9.2f}" for g in row))
-    results = search(quick=args.quick)
+    results = search(quick=args.quick, actuation=args.actuation, refine=not args.no_refine)
     print(f"\n{len(results)} admissible candidates (gain margin >= 2); best 10 by geometric-mean max error:")
+    if not results:
+        return
     print("   Kx [1/s]   Kp [m/(s Pa)]  Ki [1/s^2]  T_hp [s]   GM     geo-mean    "
           + "  ".join(f"{n:>16s}" for n in results[0][3]))
     for geo, bp, gm, maxima in results[:10]:

@@ -5,12 +5,16 @@
     hydrarc-sim --scenario sine|sine-disturbance|fast-sine|point-to-point|all
                 --controller arcd|arcs|drc|baseline|all
                 [--plant paper|two-chamber] [--sensors ideal|realistic] [--duration S]
-                [--parameter-set r1k|paper] [--period S] [--delay S] [--delay-compensation S]
-                [--config FILE] [--json] [--plot DIR]
+                [--parameter-set r1k|paper] [--period S] [--actuation on-sync|on-receipt]
+                [--delay S] [--delay-compensation S] [--config FILE] [--json] [--plot DIR]
 
-``--delay S``: transport delay from the sample to the command reaching the valve (``0 <= S <
-period``; the plant runs on the previous current for S of every period). ``--delay-compensation
-S``: the ARC laws predict the state S ahead (``controller.delay_compensation_s``).
+``--actuation on-sync`` (the default, the rig's scheme): each command takes effect at the next
+SYNC, exactly one period after its samples, and the ARC laws compute it for the state predicted
+there. ``--actuation on-receipt``: the command takes effect ``--delay S`` after its sample (``0 <=
+S < period``; the plant runs on the previous current for S of every period; ``0``: the paper's
+ideal loop) and the ARC laws predict ``--delay-compensation S`` ahead
+(``controller.delay_compensation_s``). ``--delay`` or ``--delay-compensation`` without
+``--actuation`` means on-receipt.
 
 ``--json`` prints one JSON object per line and controller (keys: scenario, controller,
 max_abs_error_m, rms_error_m, final_max_abs_error_m, max_abs_current_a,
@@ -49,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--parameter-set", choices=("r1k", "paper"), default=None,
                    help="controller parameter set (default: the config's, r1k)")
     p.add_argument("--period", type=float, default=None, metavar="S", help="control period [s] (default 0.001)")
+    p.add_argument("--actuation", choices=("on-sync", "on-receipt"), default=None,
+                   help="when a command takes effect: at the next SYNC (default) or on receipt, --delay after its sample")
     p.add_argument("--delay", type=float, default=None, metavar="S",
                    help="transport delay sample -> valve command, 0 <= S < period [s] (default: the config's, 0)")
     p.add_argument("--delay-compensation", type=float, default=None, metavar="S",
@@ -91,15 +97,28 @@ def main(argv: Sequence[str] | None = None) -> int:
             cfg = dataclasses.replace(cfg, period_s=args.period)
         except ValueError as exc:  # e.g. the config's delay_s no longer fits the period
             _fail(str(exc))
+    actuation = args.actuation
+    if actuation is None and (args.delay is not None or args.delay_compensation is not None):
+        actuation = "on-receipt"
+    delay_s, compensation_s = cfg.delay_s, cfg.controller.delay_compensation_s
     if args.delay is not None:
+        if actuation == "on-sync":
+            _fail("--delay: applies to --actuation on-receipt (on-sync: one period, predicted)")
         if not (math.isfinite(args.delay) and 0.0 <= args.delay < cfg.period_s):
             _fail(f"--delay: must be in [0, period = {cfg.period_s:g}) s, got {args.delay!r}")
-        cfg = dataclasses.replace(cfg, delay_s=args.delay)
+        delay_s = args.delay
     if args.delay_compensation is not None:
+        if actuation == "on-sync":
+            _fail("--delay-compensation: applies to --actuation on-receipt (on-sync predicts one period)")
         if not (math.isfinite(args.delay_compensation) and 0.0 <= args.delay_compensation < cfg.period_s):
             _fail(f"--delay-compensation: must be in [0, period = {cfg.period_s:g}) s, got {args.delay_compensation!r}")
+        compensation_s = args.delay_compensation
+    try:
         cfg = dataclasses.replace(
-            cfg, controller=dataclasses.replace(cfg.controller, delay_compensation_s=args.delay_compensation))
+            cfg, actuation=actuation or cfg.actuation, delay_s=delay_s,
+            controller=dataclasses.replace(cfg.controller, delay_compensation_s=compensation_s))
+    except ValueError as exc:  # e.g. the config's delay_s with --actuation on-sync
+        _fail(str(exc))
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 2 * cfg.period_s):
         _fail(f"--duration: must be a finite time of at least two periods, got {args.duration!r}")
     scenarios = list(SCENARIOS) if args.scenario == "all" else [args.scenario]

@@ -5,12 +5,20 @@ compute the reference of the initialisation filter at ``t_k``, compute the curre
 (zero-order hold) while the plant model integrates over ``T`` with its own RK4 sub-steps (at most
 0.25 ms, shorter when the local dynamics are stiff).
 
-Transport delay ``delay_s = d`` (``0 <= d < T``): the current computed from the samples at ``t_k``
-reaches the valve at ``t_k + d`` (bus frames and compute on a rig), so the plant integrates
-``[t_k, t_k + d)`` with ``u[k-1]`` and ``[t_k + d, t_{k+1})`` with ``u[k]``
-(:func:`hold_segments`). ``d = 0`` is the ideal loop, bit for bit the same as before the
-parameter existed. Everything is a function of its arguments
-(the sensors' random generator is seeded): two runs give identical results.
+Actuation (``actuation``, as the valve driver's apply mode on the bus):
+
+* ``"on-sync"`` (default; the rig's scheme, CANopen synchronous PDOs): the current computed from
+  the samples at ``t_k`` is applied at the next SYNC ``t_{k+1}``, so the plant integrates
+  ``[t_k, t_{k+1})`` with ``u[k-1]``: a delay of exactly one period, which the ARC laws
+  compensate by computing ``u[k]`` for the state predicted at ``t_{k+1}`` (``horizon_s = T``).
+* ``"on-receipt"``: the current reaches the valve at ``t_k + d`` with the transport delay
+  ``delay_s = d`` (``0 <= d < T``; bus frames and compute on a rig), so the plant integrates
+  ``[t_k, t_k + d)`` with ``u[k-1]`` and ``[t_k + d, t_{k+1})`` with ``u[k]``
+  (:func:`hold_segments`); the laws predict ``controller.delay_compensation_s`` ahead.
+  ``d = 0`` is the paper's ideal loop, bit for bit the same as before the parameter existed.
+
+Everything is a function of its arguments (the sensors' random generator is seeded): two runs
+give identical results.
 
 Plant: ``"paper"`` = :class:`hydrarc.emulator.plant.PaperReducedPlant` (the paper's eqs. 1-4),
 ``"two-chamber"`` = :class:`hydrarc.emulator.plant.TwoChamberPlant` (the emulator's full model).
@@ -22,9 +30,10 @@ feeds it the emulator's sensor models (encoder quantisation, pressure noise and 
 spool feedback noise and quantisation) the way the daemon receives them: velocity from the
 :class:`~hydrarc.daemon.estimation.VelocityObserver` (the encoder sends no velocity), spool from
 the :class:`~hydrarc.daemon.estimation.SpoolEstimator` with a spool measurement every 5th cycle.
-With ``controller.delay_compensation_s = d_c > 0`` the spool estimator switches the current
-``d_c`` after each sample (what the daemon believes the delay is), so that its estimate is the
-spool at the sample instant, which the law's predictor then moves ``d_c`` ahead.
+The spool estimator switches each command when the daemon believes it takes effect: at the next
+sample with ``on-sync``, ``d_c = controller.delay_compensation_s`` after its sample with
+``on-receipt``, so that its estimate is the spool at the sample instant, which the law's
+predictor then moves ahead.
 Errors are always those of the *true* position against the controller's filtered reference,
 ``e1 = x1 - x1d``, as the paper plots them.
 """
@@ -88,7 +97,8 @@ class SimConfig:
     """``hydrarc-sim --config`` file: every section optional."""
 
     period_s: float = spec(1e-3, gt=0.0, le=0.01, doc="control period (zero-order hold) [s]")
-    delay_s: float = spec(0.0, ge=0.0, doc="transport delay sample -> command applied, 0 <= d < period_s [s]")
+    actuation: Literal["on-sync", "on-receipt"] = "on-sync"
+    delay_s: float = spec(0.0, ge=0.0, doc="on-receipt: transport delay sample -> command applied, 0 <= d < period_s [s]")
     controller: ControllerParams = ControllerParams()
     trajectory: TrajectoryParams = TrajectoryParams()
     plant: PlantParams = PlantParams()
@@ -101,6 +111,9 @@ class SimConfig:
     def __post_init__(self) -> None:
         if not self.delay_s < self.period_s:
             raise ValueError(f"delay_s: must be < period_s ({self.delay_s:g} >= {self.period_s:g})")
+        if self.actuation == "on-sync" and (self.delay_s or self.controller.delay_compensation_s):
+            raise ValueError("delay_s, controller.delay_compensation_s: on-receipt actuation only (on-sync "
+                             "applies each command one period after its sample and predicts that period)")
 
 
 def hold_segments(t_s: float, period_s: float, delay_s: float, previous_a: float,
@@ -144,7 +157,8 @@ class SimResult:
     theta_min: tuple[float, float, float]
     theta_max: tuple[float, float, float]
     nan_steps: int                # steps at which the controller returned NaN (0 A applied)
-    delay_s: float = 0.0          # transport delay of the run [s]
+    delay_s: float = 0.0          # transport delay of the run [s] (on-receipt)
+    actuation: str = "on-receipt"
 
 
 def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
@@ -155,7 +169,9 @@ def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
     cfg = config if config is not None else SimConfig()
     sc = SCENARIOS[scenario]
     period = cfg.period_s
+    on_sync = cfg.actuation == "on-sync"
     delay = cfg.delay_s
+    horizon = period if on_sync else None  # None: the law's delay_compensation_s
     duration = sc.duration_s if duration_s is None else duration_s
     n = int(round(duration / period))
     plant = make_plant(plant_kind, cfg.plant)
@@ -197,7 +213,7 @@ def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
     last_enc = None
     u_previous = 0.0
     # the daemon's belief about the delay: its spool model switches the current that late
-    assumed_delay = cfg.controller.delay_compensation_s
+    assumed_delay = 0.0 if on_sync else cfg.controller.delay_compensation_s
 
     for k in range(n):
         t = k * period
@@ -210,9 +226,12 @@ def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
             x_m = last_enc.position_m if last_enc is not None else math.nan
             pl_pa = (last_pressure.p1_pa - last_pressure.p2_pa) if last_pressure is not None else math.nan
             meas = suite.sample_spool(o, t) if k % every == 0 else None
-            if assumed_delay > 0.0 and k > 0:  # u[k-2] until t_{k-1} + d, then u[k-1]
-                spool_est.update(t - period + assumed_delay, u_previous)
-            xv_m = spool_est.update(t, u_applied, meas)
+            if on_sync:  # u[k-2] acted over [t_{k-1}, t_k); u[k-1] takes effect now
+                xv_m = spool_est.update(t, u_previous, meas)
+            else:
+                if assumed_delay > 0.0 and k > 0:  # u[k-2] until t_{k-1} + d, then u[k-1]
+                    spool_est.update(t - period + assumed_delay, u_previous)
+                xv_m = spool_est.update(t, u_applied, meas)
             if use_observer:
                 v_mps = observer.update(t, x_m if enc is not None else math.nan, pl_pa)
             else:
@@ -225,7 +244,7 @@ def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
         if is_arc:
             rec_th[k] = ctrl.theta_hat
             rec_raw[k] = ctrl.theta_raw
-        u = ctrl.step(x_m, v_mps, pl_pa, xv_m, ref, period)
+        u = ctrl.step(x_m, v_mps, pl_pa, xv_m, ref, period, horizon)
         if u != u:  # NaN: what the supervisor would do -- fail-safe current
             nan_steps += 1
             u = 0.0
@@ -237,11 +256,16 @@ def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
             rec_phi[k] = terms.phi4 if terms is not None else (math.nan, math.nan, math.nan)
         u_previous = u_applied
         u_applied = u
+        ctrl.note_applied_current(u)  # NaN -> 0 A: the predictor integrates what the valve gets
         xl = motion.derivs(t)
         rec_x[k], rec_v[k] = o.position_m, o.velocity_mps
         rec_x1d[k], rec_xld[k], rec_xldd[k] = ref[0], xl[0], xl[1]
         rec_u[k], rec_pl[k], rec_p1[k], rec_p2[k] = u, o.load_pressure_pa, o.p1_pa, o.p2_pa
-        for t0, dt, i_a in hold_segments(t, period, delay, u_previous, u):
+        if on_sync:  # the valve applies u[k] at the next SYNC: this period runs on u[k-1]
+            segments = ((t, period, u_previous),)
+        else:
+            segments = hold_segments(t, period, delay, u_previous, u)
+        for t0, dt, i_a in segments:
             force = dist.force_n if (force_on and dist.start_s <= t0 < dist.end_s) else 0.0
             state = plant.step(state, i_a, force, dt)
     if is_arc:
@@ -254,7 +278,7 @@ def simulate(scenario: str, controller: str, config: SimConfig | None = None, *,
         xld_dot_mps=rec_xldd, error_m=rec_x - rec_x1d, current_a=rec_u, load_pressure_pa=rec_pl,
         p1_pa=rec_p1, p2_pa=rec_p2, theta_hat=rec_th, theta_raw=rec_raw, gains_per_s=rec_k, z=rec_z, phi4=rec_phi,
         theta_min=design.theta_min, theta_max=design.theta_max, nan_steps=nan_steps,
-        delay_s=delay,
+        delay_s=delay, actuation=cfg.actuation,
     )
 
 

@@ -22,6 +22,7 @@ from hydrarc.emulator.node import EmulatorNode, receive_filters
 from hydrarc.emulator.plant import TwoChamberPlant
 from hydrarc.emulator.scenario import ForceProfile, ScenarioConfig
 from hydrarc.emulator.sensors import PressureSensorParams, SensorFault, SensorsConfig, SpoolSensorParams
+from hydrarc.emulator.valve_driver import ValveDriverConfig
 
 CONTRACT = load_contract()
 QUIET_SENSORS = SensorsConfig(pressure=PressureSensorParams(noise_pa=0.0), spool=SpoolSensorParams(noise_m=0.0))
@@ -44,6 +45,9 @@ class Rig:
         channel = f"hydrarc-test-emu-{next(_channels)}"
         bus_cfg = BusConfig(interface="virtual", channel=channel)
         cfg_changes.setdefault("sensors", QUIET_SENSORS)
+        # the tests below written for a driver that applies each command on receipt keep that
+        # mode; the on-sync tests pass valve_driver=ValveDriverConfig(apply_mode="on-sync")
+        cfg_changes.setdefault("valve_driver", ValveDriverConfig(apply_mode="on-receipt"))
         self.cfg = dataclasses.replace(EmulatorConfig(bus=bus_cfg, timing=TimingConfig(mode="lockstep")), **cfg_changes)
         self.node_bus = open_bus(bus_cfg, can_filters=receive_filters(CONTRACT))
         self.daemon_bus = open_bus(bus_cfg)
@@ -149,14 +153,64 @@ def test_sensor_frames_follow_the_plant_exactly_in_lockstep(rig):
     assert rig.node.cycles == 102
 
 
+@pytest.mark.parametrize("timing", ["lockstep", "realtime"])
+def test_on_sync_a_command_acts_from_the_next_sync_exactly_one_period_after_its_samples(timing):
+    """apply_mode on-sync: the command sent after SYNC k drives the plant from SYNC k+1 on, in
+    both timing modes (realtime: the plant runs the actual interval between SYNCs, here 1 ms of
+    the fake wall clock), and the samples of SYNC k+1 are taken before it acts."""
+    rig = Rig(valve_driver=ValveDriverConfig(apply_mode="on-sync"), timing=TimingConfig(mode=timing))
+    try:
+        rig.clock.now_ns = rig.node._started_wall_ns  # realtime: emulator time 0 at the first SYNC
+        rig.cycle(False, 0.0)
+        rig.cycle(True, 0.0)
+        assert rig.node.driver.state is ValveState.DISABLED  # the rising edge waits for its SYNC
+        reference = TwoChamberPlant(rig.cfg.plant)
+        s = reference.initial_state(0.0)
+        current = [0.01 if k < 40 else -0.004 for k in range(60)]
+        for k, i in enumerate(current):
+            frames = rig.send_sync()
+            assert rig.node.driver.state is ValveState.ENABLED
+            if k > 1:  # SYNC k: the period before it ran on the command sent after SYNC k-2
+                s = reference.step(s, current[k - 2], 0.0, 1e-3)
+            (e,) = by_name(frames, "ENCODER")
+            assert abs(e["ENCODER_Position"] - reference.outputs(s).position_m) <= 0.5e-7 + 1e-9
+            rig.send_cmd(True, i)
+            assert rig.node.driver.coil_current_a == (current[k - 1] if k > 0 else 0.0)  # not yet i
+        assert reference.outputs(s).position_m > 1e-3
+    finally:
+        rig.close()
+
+
+def test_lockstep_frames_are_a_pure_function_of_the_frames_received():
+    """Two lockstep runs with the same input frames send the same frames in the same order
+    (status slots, state-change reports and heartbeats paced by SYNCs, not by the wall clock)."""
+    runs = []
+    for run in range(2):
+        rig = Rig(valve_driver=ValveDriverConfig(apply_mode="on-sync"), sensors=SensorsConfig())
+        try:
+            frames = []
+            for k in range(230):
+                frames += rig.send_sync()
+                rig.clock.now_ns += 7_000_000 * ((k + run) % 3)  # the wall clock differs between the runs
+                frames += rig.send_cmd(k > 3, 0.01 * (k > 3), failsafe=k == 150)
+            runs.append(frames)
+        finally:
+            rig.close()
+    assert runs[0] == runs[1]
+    names = [n for n, _ in runs[0]]
+    assert names.count("HB_ENCODER") == 2 and names.count("ENCODER") == 230
+
+
 def test_valve_status_every_fifth_sync_reports_state_current_and_spool(rig):
     enable(rig)
     statuses = []
     for k in range(30):
         frames = rig.cycle(True, 0.02)
         statuses += [(k, v) for v in by_name(frames, "VALVE_STATUS")]
-    # SYNC counter 2..31 -> counters 0, 5, 10 occur 6 times
-    assert len(statuses) == 6
+    # SYNC counter 2..31 -> counters 0, 5, 10 occur 6 times; before them, at the first SYNC
+    # after the enable, the report of the state change (DISABLED -> ENABLED)
+    assert [k for k, _ in statuses] == [0, 3, 8, 13, 18, 23, 28]
+    assert statuses[0][1]["VALVE_STATUS_State"] == ValveState.ENABLED
     k, last = statuses[-1]
     assert last["VALVE_STATUS_State"] == ValveState.ENABLED
     assert last["VALVE_STATUS_Current"] == pytest.approx(0.02, abs=1e-5)
@@ -197,12 +251,15 @@ def test_failsafe_on_bad_crc_or_counter(rig, corrupt, bit):
     if corrupt == "crc":
         good = bytearray(rig.command_bytes(True, 0.02))
         good[3] ^= 0x10  # one flipped bit in the current
-        frames = rig.send_cmd(True, 0.02, data=bytes(good))
+        assert not by_name(rig.send_cmd(True, 0.02, data=bytes(good)), "VALVE_STATUS")
     else:
         data = rig.command_bytes(True, 0.02)
         rig.send_cmd(True, 0.02, data=data)
-        frames = rig.send_cmd(True, 0.02, data=data)  # the same frame again: stale
-    (status,) = by_name(frames, "VALVE_STATUS")  # sent at once on the state change
+        assert not by_name(rig.send_cmd(True, 0.02, data=data), "VALVE_STATUS")  # the same frame again: stale
+    assert rig.node.driver.state is ValveState.FAILSAFE  # at once ...
+    frames = rig.send_sync()
+    assert frames[0][0] == "VALVE_STATUS"  # ... reported first thing at the next SYNC, never in between
+    (status,) = by_name(frames, "VALVE_STATUS")
     assert status["VALVE_STATUS_State"] == ValveState.FAILSAFE
     assert status["VALVE_STATUS_FaultBits"] == bit and status["VALVE_STATUS_Current"] == 0.0
     assert rig.node.cmd_checker.rejected_total == 1
@@ -287,12 +344,11 @@ def test_run_loop_heartbeats_and_clean_stop():
     sync = CONTRACT.message("SYNC")
     try:
         names = []
-        t_end = time.monotonic() + 0.35
         k = 0
-        while time.monotonic() < t_end:
+        while k < 250:  # lockstep heartbeats come every 100 SYNCs (heartbeat_period_s / period_s)
             daemon_bus.send(can.Message(arbitration_id=sync.frame_id, data=sync.encode([0, 0], k % 15), is_extended_id=False))
             k += 1
-            time.sleep(0.005)
+            time.sleep(0.001)
         stop.set()
         thread.join(timeout=5)
         assert not thread.is_alive()
@@ -303,7 +359,7 @@ def test_run_loop_heartbeats_and_clean_stop():
             names.append(codec.name)
             if msg.arbitration_id == hb.frame_id:
                 states.append(codec.decode(msg.data)[codec.index("HB_ENCODER_NodeState")])
-        assert names.count("HB_ENCODER") >= 3  # INIT, RUNNING at 0, 0.1 s, ..., STOPPING
+        assert names.count("HB_ENCODER") >= 4  # INIT, RUNNING at SYNC 100 and 200, STOPPING
         assert names.count("HB_PRESSURE_NODE") == names.count("HB_VALVE_DRIVER") == names.count("HB_ENCODER")
         assert states[0] == NodeState.INIT and states[-1] == NodeState.STOPPING
         assert NodeState.RUNNING in states
@@ -343,7 +399,7 @@ def test_realtime_mode_advances_the_plant_with_the_wall_clock():
 def test_paper_plant_variant_and_failsafe_spool_offset():
     from hydrarc.emulator.valve_driver import ValveDriverConfig
 
-    rig = Rig(plant_model="paper", valve_driver=ValveDriverConfig(failsafe_spool_offset_m=-1e-4))
+    rig = Rig(plant_model="paper", valve_driver=ValveDriverConfig(failsafe_spool_offset_m=-1e-4, apply_mode="on-receipt"))
     try:
         enable(rig)
         for _ in range(10):

@@ -2,13 +2,41 @@
 
 from __future__ import annotations
 
+import dataclasses
+import sys
+
 import pytest
 
 from hydrarc.dbc.e2e import Reject
-from hydrarc.emulator.valve_driver import (TRANSITIONS, Event, ValveDriver, ValveDriverConfig, ValveFaultBit,
-                                           ValveState)
+from hydrarc.emulator import valve_driver as vd
+from hydrarc.emulator.valve_driver import TRANSITIONS, Event, ValveDriverConfig, ValveFaultBit, ValveState
 
 MS = 1_000_000
+
+
+class _SyncAfterEachCommand(vd.ValveDriver):
+    """On-sync driver with a SYNC right after every command: the state machine must then
+    behave exactly as the on-receipt one (the tests below run in both modes)."""
+
+    __slots__ = ()
+
+    def on_command(self, enable, failsafe, current_a, now_ns):
+        super().on_command(enable, failsafe, current_a, now_ns)
+        return self.on_sync(now_ns)
+
+
+@pytest.fixture(autouse=True, params=["on-receipt", "on-sync"])
+def apply_mode(request, monkeypatch):
+    """``ValveDriver(...)`` in this module builds a driver of the parametrised apply mode."""
+    def factory(config=None, current_max_a=0.1):
+        cfg = dataclasses.replace(config or ValveDriverConfig(), apply_mode=request.param)
+        cls = _SyncAfterEachCommand if request.param == "on-sync" else vd.ValveDriver
+        return cls(cfg, current_max_a=current_max_a)
+    monkeypatch.setattr(sys.modules[__name__], "ValveDriver", factory, raising=False)
+    return request.param
+
+
+ValveDriver = vd.ValveDriver  # replaced per test by the fixture
 
 
 def enabled_driver(**cfg):
@@ -131,3 +159,52 @@ def test_driver_fault_latches_until_restart():
         d.on_command(False, False, 0.0, (10 + 2 * k) * MS)
         d.on_command(True, False, 0.02, (11 + 2 * k) * MS)
     assert d.state is ValveState.FAULT and d.coil_current_a == 0.0
+
+
+def test_on_sync_a_command_takes_effect_at_the_next_sync_only():
+    d = vd.ValveDriver(ValveDriverConfig(apply_mode="on-sync"), current_max_a=0.1)
+    d.on_command(False, False, 0.0, 0)
+    assert d.state is ValveState.INIT          # latched, not applied
+    d.on_sync(1 * MS)
+    assert d.state is ValveState.DISABLED
+    d.on_command(True, False, 0.02, 1 * MS + 300_000)
+    assert d.state is ValveState.DISABLED and d.coil_current_a == 0.0
+    d.on_sync(2 * MS)
+    assert d.state is ValveState.ENABLED and d.coil_current_a == 0.02
+    d.on_command(True, False, 0.03, 2 * MS + 100_000)
+    d.on_command(True, False, 0.04, 2 * MS + 200_000)  # the later one in the period wins
+    assert d.coil_current_a == 0.02
+    d.on_sync(3 * MS)
+    assert d.coil_current_a == 0.04
+    d.on_sync(4 * MS)                                   # nothing new: the valve holds it
+    assert d.state is ValveState.ENABLED and d.coil_current_a == 0.04
+
+
+def test_on_sync_the_safe_direction_never_waits_for_a_sync():
+    d = vd.ValveDriver(ValveDriverConfig(apply_mode="on-sync"), current_max_a=0.1)
+    d.on_command(False, False, 0.0, 0)
+    d.on_sync(1 * MS)
+    d.on_command(True, False, 0.02, 1 * MS)
+    d.on_sync(2 * MS)
+    d.on_command(True, True, 0.0, 2 * MS + 100_000)   # FailSafe request: at once
+    assert d.state is ValveState.FAILSAFE and d.coil_current_a == 0.0
+    d.on_command(False, False, 0.0, 2 * MS + 200_000)
+    d.on_sync(3 * MS)
+    d.on_command(True, False, 0.02, 3 * MS + 100_000)  # latched rising edge ...
+    d.on_rejected(Reject.CRC, 3 * MS + 200_000)         # ... discarded by a later bad frame
+    assert d.state is ValveState.FAILSAFE
+    d.on_sync(4 * MS)
+    assert d.state is ValveState.FAILSAFE and d.coil_current_a == 0.0
+    assert d.fault_bits & ValveFaultBit.COMMAND_CRC
+
+
+def test_on_sync_timeout_is_checked_at_the_sync():
+    d = vd.ValveDriver(ValveDriverConfig(apply_mode="on-sync", command_timeout_s=0.005), current_max_a=0.1)
+    d.on_command(False, False, 0.0, 0)
+    d.on_sync(1 * MS)
+    d.on_command(True, False, 0.02, 1 * MS)
+    d.on_sync(2 * MS)
+    d.on_sync(6 * MS)
+    assert d.state is ValveState.ENABLED
+    d.on_sync(7 * MS)                                   # 6 ms since the last valid command
+    assert d.state is ValveState.FAILSAFE and d.fault_bits & ValveFaultBit.COMMAND_TIMEOUT

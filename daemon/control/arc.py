@@ -26,9 +26,10 @@ Variants (one law, three adaptation modes):
 Partial derivatives: those of ``alpha2`` in closed form (spec §7.1); those of ``alpha3`` with
 respect to ``x1, x2, x3, theta_hat1..3`` and ``t`` by complex-step differentiation of the
 closed-form ``alpha3`` (spec §7.5): ``d alpha3/dq = Im alpha3(q + i h)/h`` with ``h = 1e-30``,
-exact to rounding. Transport-delay compensation (``design.delay_compensation_s = d > 0``,
-:mod:`hydrarc.daemon.control.delay`): the law is evaluated at the measured state predicted
-``d`` ahead under the last returned current, against the reference shifted to ``t + d``.
+exact to rounding. Actuation delay (``step(..., horizon_s=d)``, d > 0: one period with
+synchronous actuation, or ``design.delay_compensation_s``; :mod:`hydrarc.daemon.control.delay`):
+the law is evaluated at the measured state predicted ``d`` ahead under the current the valve
+applies meanwhile, against the reference shifted to ``t + d``.
 Saturated gains (caps ``K2 <= k2_cap`` ...) are held constant: the cap
 decision is taken on the real part and the capped value carries no imaginary part, so its
 derivative is zero in the partials (spec §10.3).
@@ -212,8 +213,7 @@ class ArcController:
         self._e1 = 0.0
         self._u_sat = 0.0
         self._valid = True
-        d_comp = design.delay_compensation_s
-        self._predictor = DelayPredictor(design, d_comp) if d_comp > 0.0 else None
+        self._predictor = DelayPredictor(design)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -333,33 +333,38 @@ class ArcController:
                         (da3dth1, da3dth2, da3dth3), da3dt, u_a, tau)
 
     def step(self, position_m: float, velocity_mps: float, load_pressure_pa: float, spool_m: float,
-             ref: Sequence[float], period_s: float) -> float:
-        """One control period: the current to apply now [A], saturated to ``current_limit_a``.
+             ref: Sequence[float], period_s: float, horizon_s: float | None = None) -> float:
+        """One control period: the current to apply [A], saturated to ``current_limit_a``.
 
         ``ref = (x1d [m], x1d' [m/s], x1d'' [m/s^2], x1d''' [m/s^3], x1d'''' [m/s^4])`` at this sample.
         ``u[k]`` and ``tau[k]`` use ``theta_hat[k]``; then ``theta_hat[k+1]`` is computed with
         ``period_s`` (discrete projection: clipped into the box after every update).
-        With ``design.delay_compensation_s = d > 0`` the law (and ``tau[k]``) is evaluated at the
-        state predicted ``d`` ahead under the previously returned current and at the reference
-        shifted to ``t + d`` (telemetry ``e1`` stays the measured one, ``z2..z4`` are predicted).
+        ``horizon_s = d`` [s]: from the sample to the instant the command takes effect -- one
+        period with synchronous actuation (the valve applies it at the next SYNC), the measured
+        transport delay with a valve that applies on receipt; ``None``: the configured
+        ``design.delay_compensation_s``. With ``d > 0`` the law (and ``tau[k]``) is evaluated at
+        the state predicted ``d`` ahead under the current the valve applies meanwhile
+        (:meth:`note_applied_current`, else the previously returned one) and at the reference
+        shifted to ``t + d`` (telemetry ``e1`` stays the measured one, ``z2..z4`` are predicted);
+        ``d = 0`` is the paper's law at the sample, bit for bit.
         """
         d = self.design
         x3 = load_pressure_pa / d.sc3
         x4 = spool_m / d.sc4
         r0, r1, r2, r3, r4 = ref
+        h = d.delay_compensation_s if horizon_s is None else horizon_s
         finite = math.isfinite
         if not (finite(position_m) and finite(velocity_mps) and finite(x3) and finite(x4) and finite(r0)
                 and finite(r1) and finite(r2) and finite(r3) and finite(r4) and finite(period_s)
-                and period_s > 0.0):
+                and period_s > 0.0 and finite(h) and h >= 0.0):
             self._valid = False
             return math.nan
         th = self._th
-        pred = self._predictor
-        if pred is None:
+        if h == 0.0:
             terms = self.evaluate(position_m, velocity_mps, x3, x4, th, ref)
         else:  # compute the current for the instant it reaches the valve
-            p1, p2, p3, p4 = pred.predict(position_m, velocity_mps, x3, x4, th, self._u_sat)
-            terms = self.evaluate(p1, p2, p3, p4, th, shift_reference(ref, pred.delay_s))
+            p1, p2, p3, p4 = self._predictor.predict(position_m, velocity_mps, x3, x4, th, self._u_sat, h)
+            terms = self.evaluate(p1, p2, p3, p4, th, shift_reference(ref, h))
         u_a = terms.u_a
         tau = terms.tau
         if not (finite(u_a) and finite(tau[0]) and finite(tau[1]) and finite(tau[2])):

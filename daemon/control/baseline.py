@@ -105,8 +105,11 @@ class BaselineController:
         return (position_m, velocity_mps, 0.0, 0.0)
 
     def step(self, position_m: float, velocity_mps: float, load_pressure_pa: float, spool_m: float,
-             ref: Sequence[float], period_s: float) -> float:
-        """Current [A] for this period, saturated to the current limit (see module docstring)."""
+             ref: Sequence[float], period_s: float, horizon_s: float | None = None) -> float:
+        """Current [A] for this period, saturated to the current limit (see module docstring).
+
+        ``horizon_s`` (sample -> command effective) is accepted for the common interface and not
+        used: a fixed-gain loop has no model to predict with (it is tuned on the delay it sees)."""
         p, pc = self.params, self.plant
         r0, r1, r2, r3, _ = ref
         finite = math.isfinite

@@ -49,25 +49,24 @@ def shift_reference(ref: Sequence[float], delay_s: float) -> tuple[float, float,
 
 
 class DelayPredictor:
-    """Predicts the law's scaled state ``delay_s`` ahead (see module docstring).
+    """Predicts the law's scaled state a horizon ``d`` ahead (see module docstring).
 
     Parameters
     ----------
     design : ArcDesign
         The law's constants (plant constants and the ``g3`` guard are the law's own).
-    delay_s : float
-        Prediction horizon ``d`` [s], ``> 0``: the expected sample -> command-applied delay.
+
+    The horizon is an argument of :meth:`predict` (time is data): with synchronous actuation it
+    is the interval from this cycle's SYNC to the next one, which the realtime loop measures per
+    cycle; the valve-lag factors are cached for the last horizon (one ``exp`` pair per change).
     """
 
     __slots__ = ("design", "delay_s", "_decay", "_decay_half", "_b", "_a", "_c", "_ps", "_kv", "_fc", "_vc", "_g3min")
 
-    def __init__(self, design: ArcDesign, delay_s: float) -> None:
-        if not (math.isfinite(delay_s) and delay_s > 0.0):
-            raise ValueError(f"delay_s: must be a finite time > 0, got {delay_s!r}")
+    def __init__(self, design: ArcDesign) -> None:
         self.design = design
-        self.delay_s = float(delay_s)
-        self._decay = math.exp(-delay_s / design.tau_v)
-        self._decay_half = math.exp(-0.5 * delay_s / design.tau_v)
+        self.delay_s = math.nan  #: the horizon of the cached lag factors [s]
+        self._decay = self._decay_half = math.nan
         self._b, self._a, self._c = design.b_bar, design.a_bar, design.ctm_bar
         self._ps, self._kv = design.ps_bar, design.kv_bar
         self._fc, self._vc = design.fc_bar, design.vc
@@ -82,10 +81,16 @@ class DelayPredictor:
                 th3 * (-self._a * x2 - self._c * x3 + g3 * x4))
 
     def predict(self, x1: float, x2: float, x3: float, x4: float, theta_hat: Sequence[float],
-                previous_current_a: float) -> tuple[float, float, float, float]:
-        """The scaled state ``(x1, x2, x3, x4)`` at ``t + delay_s`` under ``previous_current_a`` [A]."""
+                previous_current_a: float, horizon_s: float) -> tuple[float, float, float, float]:
+        """The scaled state ``(x1, x2, x3, x4)`` at ``t + horizon_s`` under ``previous_current_a``
+        [A] (the current the valve applies over that interval). ``horizon_s > 0`` [s]."""
         th1, th2, th3 = theta_hat
-        d = self.delay_s
+        d = horizon_s
+        if d != self.delay_s:
+            tau = self.design.tau_v
+            self._decay = math.exp(-d / tau)
+            self._decay_half = math.exp(-0.5 * d / tau)
+            self.delay_s = d
         h = 0.5 * d
         x4_inf = self._kv * previous_current_a
         x4m = x4_inf + (x4 - x4_inf) * self._decay_half      # exact first-order lag at d/2 ...

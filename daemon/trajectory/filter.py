@@ -13,8 +13,9 @@ i.e. the planning error ``ed = x1d - xLd`` obeys ``Gd(p) ed = 0`` with
 Propagation is exact: ``E(t + dt) = expm(Ac dt) E(t)`` with the companion matrix ``Ac`` of
 ``Gd``, ``E = [ed, ed', ed'', ed''']``; ``expm`` by scaling and squaring of a Taylor series on the
 balanced matrix ``D^-1 Ac D``, ``D = diag(1, l, l^2, l^3)``, ``l = p4^(1/4)`` (numpy only). The
-transition matrix for the last ``dt`` is cached, so a fixed-rate loop costs one 4x4 product in
-plain floats per sample. Time is an argument: :meth:`ref` takes the sample time ``t_s``.
+transition matrix of the first step (the loop period) is cached, so a fixed-rate loop costs one
+4x4 product in plain floats per sample; a sample off that grid (a realtime SYNC time) adds a
+short Taylor series from the nearest grid point. Time is an argument: :meth:`ref` takes the sample time ``t_s``.
 """
 
 from __future__ import annotations
@@ -97,8 +98,11 @@ class InitialisationFilter:
     def __init__(self, desired: DesiredMotion, poles: Sequence[float] = PAPER_POLES) -> None:
         self.desired = desired
         self.poles = check_hurwitz(poles)
-        self._e = [0.0, 0.0, 0.0, 0.0]
+        self._e = [0.0, 0.0, 0.0, 0.0]   # E at the last sample time _t (the output)
         self._t = math.nan
+        self._eg = [0.0, 0.0, 0.0, 0.0]  # E on the grid t0 + m dt_cached (propagated exactly)
+        self._t0 = math.nan
+        self._m = 0
         self._dt_cached = math.nan
         self._phi: list[list[float]] = []
         self._zero = True
@@ -111,7 +115,9 @@ class InitialisationFilter:
         """Start at ``t0_s`` with ``x1d0 = (x1d, x1d', x1d'', x1d''')`` (eq. 49)."""
         xl = self.desired.derivs(t0_s)
         self._e = [float(x1d0[i]) - xl[i] for i in range(4)]
-        self._t = float(t0_s)
+        self._eg = list(self._e)
+        self._t = self._t0 = float(t0_s)
+        self._m = 0
         self._zero = all(abs(v) < _NEGLIGIBLE for v in self._e)
 
     def planning_error(self) -> tuple[float, float, float, float]:
@@ -120,32 +126,56 @@ class InitialisationFilter:
         return (e[0], e[1], e[2], e[3])
 
     def _advance(self, t_s: float) -> None:
+        """E at ``t_s``: the grid state at ``t0 + m T`` (``T`` = the cached step, the loop
+        period) is propagated with the cached matrix, whole steps only; a sample off the grid (a
+        realtime SYNC sent some us late) is reached from the nearest grid point by the Taylor
+        series of ``expm(Ac delta)``, ``|delta| <= T/2``: no matrix exponential on the hot path
+        whatever the sample times, and the grid never drifts."""
         dt = t_s - self._t
         self._t = t_s
         if self._zero or dt == 0.0:
             return
-        # reuse the cached transition when dt matches to 1e-9 relative (t_s = k*T in floating point
-        # wobbles in the last bits; the induced time error is < 1e-12 s per sample)
-        steps = 1
-        ph = self._phi
-        if not abs(dt - self._dt_cached) <= 1e-9 * abs(dt):
-            n = round(dt / self._dt_cached) if self._dt_cached == self._dt_cached else 0
-            if 2 <= n <= _MAX_CACHED_STEPS and abs(dt - n * self._dt_cached) <= 1e-9 * abs(dt):
-                steps = n  # a skipped control slot: the period's matrix n times, no expm on the hot path
-            elif self._dt_cached == self._dt_cached:
-                ph = companion_expm(self.poles, dt).tolist()  # an odd step: keep the period's matrix
-            else:
-                ph = self._phi = companion_expm(self.poles, dt).tolist()
-                self._dt_cached = dt
-        e = self._e
-        for _ in range(steps):
-            e0, e1, e2, e3 = e
-            e = [r[0] * e0 + r[1] * e1 + r[2] * e2 + r[3] * e3 for r in ph]
+        if self._dt_cached != self._dt_cached:  # first step: its length is the period
+            self._phi = companion_expm(self.poles, dt).tolist()
+            self._dt_cached = dt
+        period = self._dt_cached
+        m = round((t_s - self._t0) / period)
+        steps = m - self._m
+        eg = self._eg
+        if 0 <= steps <= _MAX_CACHED_STEPS:
+            ph = self._phi
+            for _ in range(steps):
+                e0, e1, e2, e3 = eg
+                eg = [r[0] * e0 + r[1] * e1 + r[2] * e2 + r[3] * e3 for r in ph]
+        else:  # far off (time went back, or a long gap): one exact jump to the grid point
+            ph = companion_expm(self.poles, steps * period).tolist()
+            e0, e1, e2, e3 = eg
+            eg = [r[0] * e0 + r[1] * e1 + r[2] * e2 + r[3] * e3 for r in ph]
+        self._m = m
+        delta = t_s - (self._t0 + m * period)
+        # t_s = k T in floating point wobbles in the last bits: that is the grid point itself
+        e = eg if abs(delta) <= 1e-9 * period else self._shift(eg, delta)
         if abs(e[0]) < _NEGLIGIBLE and abs(e[1]) < _NEGLIGIBLE and abs(e[2]) < _NEGLIGIBLE \
                 and abs(e[3]) < _NEGLIGIBLE:
-            e = [0.0, 0.0, 0.0, 0.0]
+            e = eg = [0.0, 0.0, 0.0, 0.0]
             self._zero = True
+        self._eg = eg
         self._e = e
+
+    def _shift(self, e: list[float], delta: float) -> list[float]:
+        """``expm(Ac delta) e`` by its Taylor series to order 8 (companion products only; for the
+        paper's poles ``|Ac delta| <~ 0.2`` at half a 1 ms period: truncation < 1e-11 relative)."""
+        p1, p2, p3, p4 = self.poles
+        o0, o1, o2, o3 = e
+        t0, t1, t2, t3 = e
+        for n in range(1, 9):
+            c = delta / n
+            t0, t1, t2, t3 = c * t1, c * t2, c * t3, c * (-p4 * t0 - p3 * t1 - p2 * t2 - p1 * t3)
+            o0 += t0
+            o1 += t1
+            o2 += t2
+            o3 += t3
+        return [o0, o1, o2, o3]
 
     def ref(self, t_s: float) -> tuple[float, float, float, float, float]:
         """The controller reference ``(x1d, x1d', x1d'', x1d''', x1d'''')`` at ``t_s``."""
