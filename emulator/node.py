@@ -288,8 +288,8 @@ class EmulatorNode:
             if silent and self.driver.state in (ValveState.DISABLED, ValveState.ENABLED):
                 self.driver.timeout()
                 self._send_status(wall_s)  # no SYNC will come to carry the news
-            if not silent and not self._first_sync:
-                return  # heartbeats come with the SYNCs
+            if not silent:
+                return  # heartbeats come with the SYNCs (before the first: INIT, sent at start)
         else:
             self.advance_to(wall_ns - self._started_wall_ns)
             self.driver.poll(self.t_ns)

@@ -31,22 +31,31 @@ CONTRACT = load_contract()
 
 
 def daemon_config(law: str = "arcd", trajectory: str = "sine", duration_s: float = 2.0,
-                  velocity_source: str = "encoder", delay_compensation_s: float = 0.0, **supervisor):
-    """config/daemon.yaml in lockstep; ``delay_compensation_s`` replaces the rig's 0.5 ms (the
-    emulator's lockstep applies the command at the sample unless its command_delay_s says)."""
+                  velocity_source: str = "encoder", delay_compensation_s: float | None = None,
+                  **supervisor):
+    """config/daemon.yaml in lockstep (on-sync actuation); ``delay_compensation_s`` given: an
+    on-receipt valve, the law predicting that delay (the emulator's ``command_delay_s``)."""
     cfg = load_daemon_config("config/daemon.yaml", Overrides(
         timing="lockstep", controller=law, trajectory=trajectory, duration_s=duration_s))
-    return dataclasses.replace(
+    cfg = dataclasses.replace(
         cfg, supervisor=dataclasses.replace(cfg.supervisor, **{"auto_enable": True, **supervisor}),
-        sensors=dataclasses.replace(cfg.sensors, velocity_source=velocity_source),
+        sensors=dataclasses.replace(cfg.sensors, velocity_source=velocity_source))
+    if delay_compensation_s is None:
+        return cfg
+    return dataclasses.replace(
+        cfg, loop=dataclasses.replace(cfg.loop, actuation="on-receipt"),
         controller=dataclasses.replace(cfg.controller, params=dataclasses.replace(
             cfg.controller.params, delay_compensation_s=delay_compensation_s)))
 
 
 def emulator_config(ideal: bool = False, encoder_velocity: bool = True, scenario: ScenarioConfig | None = None,
-                    command_delay_s: float = 0.0):
+                    command_delay_s: float | None = None):
+    """config/emulator.yaml in lockstep (on-sync valve); ``command_delay_s`` given: an on-receipt
+    valve that applies each command that long after its SYNC."""
     cfg = load_emulator_config("config/emulator.yaml", timing="lockstep")
-    cfg = dataclasses.replace(cfg, timing=dataclasses.replace(cfg.timing, command_delay_s=command_delay_s))
+    if command_delay_s is not None:
+        cfg = dataclasses.replace(cfg, valve_driver=dataclasses.replace(cfg.valve_driver, apply_mode="on-receipt"),
+                                  timing=dataclasses.replace(cfg.timing, command_delay_s=command_delay_s))
     s = cfg.sensors
     sensors = dataclasses.replace(s, encoder=dataclasses.replace(s.encoder, velocity_output=encoder_velocity))
     if ideal:  # no noise: what is left is the quantisation of the sensors and of the bus signals
@@ -77,8 +86,8 @@ def test_arcd_over_the_bus_tracks_like_the_offline_simulation(sensors):
         dcfg = daemon_config(duration_s=duration, velocity_source="estimator")
         ecfg = emulator_config(encoder_velocity=False)
     bus, core, _, node, result = bus_run(dcfg, ecfg)
-    offline = summarize(simulate("sine", "arcd", SimConfig(), plant_kind="two-chamber", sensors=sensors,
-                                 duration_s=duration))
+    offline = summarize(simulate("sine", "arcd", SimConfig(actuation="on-sync"), plant_kind="two-chamber",
+                                 sensors=sensors, duration_s=duration))
     print(f"\n{sensors}: bus max {bus['max_abs_error_m']:.3e} rms {bus['rms_error_m']:.3e} "
           f"final {bus['final_max_abs_error_m']:.3e} | offline max {offline['max_abs_error_m']:.3e} "
           f"rms {offline['rms_error_m']:.3e} final {offline['final_max_abs_error_m']:.3e}")
@@ -334,3 +343,38 @@ def test_failed_command_sends_trip_safe_and_the_failsafe_is_retried_at_shutdown(
     # every cycle: SYNC + VALVE_CMD; at shutdown the fail-safe command once plus its retries
     shutdown_attempts = bus.attempts - 2 * result.cycles
     assert shutdown_attempts >= 1 + FAILSAFE_RETRIES
+
+
+def _payloads_by_id(path) -> dict[int, list[str]]:
+    out: dict[int, list[str]] = {}
+    for line in path.read_text().splitlines():
+        frame = line.split()[2]
+        fid, data = frame.split("#")
+        out.setdefault(int(fid, 16), []).append(data)
+    return out
+
+
+def test_two_lockstep_runs_send_the_same_frames(tmp_path):
+    """Lockstep is a pure function of its inputs: two runs of the demo configuration (noisy
+    sensors, seeded) give bit-for-bit the same payload sequence on every ID. Only the emulator's
+    heartbeats are left out: when the bus is silent (before the daemon's first SYNC) they follow
+    the wall clock by design, so that a dead daemon stays visible."""
+    dcfg = load_daemon_config("config/demo.yaml", Overrides(duration_s=0.6))
+    ecfg = load_emulator_config("config/emulator.yaml", timing="lockstep")
+    ecfg = dataclasses.replace(ecfg, scenario=ScenarioConfig(sensor_faults=(SensorFault("pressure", "dropout", 0.2, 0.202),)))
+    logs = []
+    for i in range(2):
+        log = tmp_path / f"run{i}.log"
+        bus_run(dcfg, ecfg, log_path=str(log))
+        logs.append(_payloads_by_id(log))
+    emulator_heartbeats = {CONTRACT.message(n).frame_id for n in ("HB_ENCODER", "HB_PRESSURE_NODE", "HB_VALVE_DRIVER")}
+    ids = set(logs[0]) | set(logs[1])
+    assert {CONTRACT.message(n).frame_id for n in ("SYNC", "VALVE_CMD", "ENCODER", "PRESSURE", "VALVE_STATUS",
+                                                   "TELEM_TRACKING", "TELEM_THETA", "TELEM_STATUS")} <= ids
+    status = CONTRACT.message("TELEM_STATUS")
+    keep = [i for i, n in enumerate(status.signal_names) if n not in ("TELEM_STATUS_CRC", "TELEM_STATUS_CycleTime")]
+    for log in logs:  # TELEM_STATUS_CycleTime is a wall-clock measurement (and the CRC covers it)
+        log[status.frame_id] = [[status.decode(bytes.fromhex(d))[i] for i in keep] for d in log[status.frame_id]]
+    for fid in sorted(ids - emulator_heartbeats):
+        assert logs[0].get(fid) == logs[1].get(fid), hex(fid)
+    assert len(logs[0][CONTRACT.message("SYNC").frame_id]) == 600

@@ -15,14 +15,17 @@ CONTRACT = load_contract()
 PERIOD_NS = 1_000_000
 
 
-def make_core(delay_compensation_s: float | None = None, **supervisor) -> ControlCycle:
-    """The shipped config/daemon.yaml with auto-enable (``delay_compensation_s``: None = the file's)."""
+def make_core(delay_compensation_s: float | None = None, actuation: str | None = None, **supervisor) -> ControlCycle:
+    """The shipped config/daemon.yaml with auto-enable. ``delay_compensation_s`` given: an
+    on-receipt valve with that delay predicted (the file: on-sync); ``actuation``: the mode."""
     cfg = load_daemon_config("config/daemon.yaml")
     sup = dataclasses.replace(cfg.supervisor, **{"auto_enable": True, **supervisor})
     cfg = dataclasses.replace(cfg, supervisor=sup)
-    if delay_compensation_s is not None:
-        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, params=dataclasses.replace(
-            cfg.controller.params, delay_compensation_s=delay_compensation_s)))
+    if delay_compensation_s is not None or actuation is not None:
+        cfg = dataclasses.replace(
+            cfg, loop=dataclasses.replace(cfg.loop, actuation=actuation or "on-receipt"),
+            controller=dataclasses.replace(cfg.controller, params=dataclasses.replace(
+                cfg.controller.params, delay_compensation_s=delay_compensation_s or 0.0)))
     return ControlCycle(cfg, CONTRACT)
 
 
@@ -323,26 +326,32 @@ def test_velocity_source_estimator_ignores_the_encoder_velocity():
     assert enc_core.velocity_mps == pytest.approx(0.3, abs=2e-5)
 
 
-def test_config_defaults_equal_the_shipped_file_but_for_the_rigs_delay_compensation():
-    """Every value of config/daemon.yaml is the code default except the one that describes the
-    rig: the sample -> command-applied delay the law predicts over (code default 0 = off, right
-    for lockstep against an emulator without command_delay_s; the rig file: 0.5 ms)."""
+def test_config_defaults_equal_the_shipped_file():
+    """Every value of config/daemon.yaml is the code default: realtime, on-sync actuation (the
+    law predicts to the next SYNC, nothing to measure on the rig), no configured delay."""
     shipped = load_daemon_config("config/daemon.yaml")
-    assert DaemonConfig().controller.params.delay_compensation_s == 0.0
-    assert shipped.controller.params.delay_compensation_s == 0.5e-3
-    assert shipped.loop.timing == "realtime"
-    ctl = shipped.controller
-    assert dataclasses.replace(shipped, controller=dataclasses.replace(ctl, params=dataclasses.replace(
-        ctl.params, delay_compensation_s=0.0))) == DaemonConfig()
+    assert shipped == DaemonConfig()
+    assert shipped.loop.timing == "realtime" and shipped.loop.actuation == "on-sync"
+    assert shipped.controller.params.delay_compensation_s == 0.0
     demo = load_daemon_config("config/demo.yaml")
-    assert demo.loop.timing == "lockstep" and demo.controller.params.delay_compensation_s == 0.0
+    assert demo.loop.timing == "lockstep" and demo.loop.actuation == "on-sync"
+
+
+def test_on_sync_refuses_a_configured_delay():
+    from hydrarc.config import ConfigError, from_mapping
+
+    with pytest.raises(ConfigError, match="delay_compensation_s: must be 0 with loop.actuation on-sync"):
+        from_mapping(DaemonConfig, {"controller": {"params": {"delay_compensation_s": 5.0e-4}}})
+    from_mapping(DaemonConfig, {"loop": {"actuation": "on-receipt"},
+                                "controller": {"params": {"delay_compensation_s": 5.0e-4}}})
 
 
 def test_delay_compensation_must_be_shorter_than_the_period():
     from hydrarc.config import ConfigError, from_mapping
 
     with pytest.raises(ConfigError, match="controller.params.delay_compensation_s: must be < loop.period_s"):
-        from_mapping(DaemonConfig, {"controller": {"params": {"delay_compensation_s": 1.0e-3}}})
+        from_mapping(DaemonConfig, {"loop": {"actuation": "on-receipt"},
+                                    "controller": {"params": {"delay_compensation_s": 1.0e-3}}})
 
 
 def test_switching_the_trajectory_while_tracking_keeps_the_reference_continuous():
@@ -467,7 +476,8 @@ def test_snapshot_attributes_describe_the_last_cycle():
 
 def _reference_spool(core: ControlCycle, delay_s: float, cycles: int, rig: Rig, **kw):
     """Run ``cycles`` cycles; per cycle (the core's spool estimate, the one of an independent
-    SpoolEstimator fed the currents actually sent: u[k-2] until t_{k-1} + delay, then u[k-1])."""
+    SpoolEstimator fed the currents actually sent: on-receipt u[k-2] until t_{k-1} + delay, then
+    u[k-1]; on-sync u[k-2] until t_k, when u[k-1] is applied)."""
     from hydrarc.daemon.estimation import SpoolEstimator
 
     ref = SpoolEstimator(core.cfg.sensors.spool)
@@ -476,20 +486,24 @@ def _reference_spool(core: ControlCycle, delay_s: float, cycles: int, rig: Rig, 
     for k in range(cycles):
         run_cycle(core, rig, k, encoder=not 60 <= k < 62, **kw)  # two held cycles while tracking
         t = k * 1e-3
-        if delay_s > 0.0 and k > 0:
-            ref.update((k - 1) * 1e-3 + delay_s, sent[0])
-        xv = ref.update(t, sent[1], 0.0 if core.fresh_bits & 4 else None)
+        meas = 0.0 if core.fresh_bits & 4 else None
+        if core.on_sync:
+            xv = ref.update(t, sent[0], meas)
+        else:
+            if delay_s > 0.0 and k > 0:
+                ref.update((k - 1) * 1e-3 + delay_s, sent[0])
+            xv = ref.update(t, sent[1], meas)
         out.append((core.spool_m, xv))
         sent = [sent[1], core.current_a]
     return out
 
 
-@pytest.mark.parametrize("delay_s", [0.0, 0.5e-3])
-def test_spool_estimator_switches_each_command_the_compensated_delay_after_its_sample(delay_s):
-    """x4 must be the spool *at* the sample (the predictor moves it d ahead itself): the model
-    switches u[k-2] -> u[k-1] at t_{k-1} + d_c. With d_c = 0: one update per cycle on u[k-1], the
-    estimator of before the compensation existed, bit for bit."""
-    core, rig = make_core(delay_s), Rig()
+@pytest.mark.parametrize("actuation,delay_s", [("on-receipt", 0.0), ("on-receipt", 0.5e-3), ("on-sync", 0.0)])
+def test_spool_estimator_switches_each_command_when_the_valve_applies_it(actuation, delay_s):
+    """x4 must be the spool *at* the sample (the predictor moves it ahead itself): on-receipt the
+    model switches u[k-2] -> u[k-1] at t_{k-1} + d_c (d_c = 0: one update per cycle on u[k-1], the
+    estimator of before the compensation existed, bit for bit); on-sync at t_k."""
+    core, rig = make_core(delay_s, actuation), Rig()
     rig.position_m = 0.0
     pairs = _reference_spool(core, delay_s, 120, rig)
     assert core.supervisor.state == DaemonState.TRACKING and core.held_cycles == 2
@@ -506,20 +520,23 @@ def test_without_delay_compensation_the_command_stream_ignores_the_applied_curre
     assert a.tracking_cycles > 300 and sa == sb
 
 
-def test_delay_predictor_integrates_the_current_really_sent():
+@pytest.mark.parametrize("actuation,delay_s", [("on-receipt", 0.5e-3), ("on-sync", 0.0)])
+def test_delay_predictor_integrates_the_current_really_sent(actuation, delay_s):
     """The predictor's u[k-1] is the current sent in the previous cycle -- 0 A before Enable and at
     the engagement, the held current over a lost sample, after SAFE and RESET 0 A again -- not the
-    law's last output."""
-    core, rig = make_core(0.5e-3), Rig()
+    law's last output; its horizon is the configured delay (on-receipt) or one period (on-sync)."""
+    core, rig = make_core(delay_s, actuation), Rig()
     seen: list[float] = []
+    horizons: set[float] = set()
 
     class Spy:  # the law's predictor, recording the current it is given
         def __init__(self, inner) -> None:  # noqa: ANN001
-            self.inner, self.delay_s = inner, inner.delay_s
+            self.inner = inner
 
-        def predict(self, x1, x2, x3, x4, theta_hat, previous_current_a):  # noqa: ANN001, ANN201
+        def predict(self, x1, x2, x3, x4, theta_hat, previous_current_a, horizon_s):  # noqa: ANN001, ANN201
             seen.append(previous_current_a)
-            return self.inner.predict(x1, x2, x3, x4, theta_hat, previous_current_a)
+            horizons.add(horizon_s)
+            return self.inner.predict(x1, x2, x3, x4, theta_hat, previous_current_a, horizon_s)
 
     core.controller._predictor = Spy(core.controller._predictor)
     # the shell's clamp below the law's own saturation: the current sent differs from the law's
@@ -538,3 +555,39 @@ def test_delay_predictor_integrates_the_current_really_sent():
     assert core.supervisor.state == DaemonState.TRACKING and len(seen) > 150
     assert seen == expected
     assert any(a != 0.0 for a in seen) and max(abs(a) for a in seen) == 0.02   # clamped values seen
+    assert horizons == {delay_s or 1e-3}
+
+
+def test_a_withheld_command_is_taken_back_everywhere():
+    """The shell did not send a command (late for its SYNC, or the bus refused it): the valve
+    keeps the previous one, so the predictor and the spool model use that, and the next command
+    carries the alive counter the withheld one would have had (no gap at the valve driver)."""
+    base = make_core()
+    cfg = dataclasses.replace(base.cfg, trajectory=dataclasses.replace(base.cfg.trajectory, name="hold"))
+    a, b = ControlCycle(cfg, CONTRACT), ControlCycle(cfg, CONTRACT)  # unsaturated on this static rig
+    rig_a, rig_b = Rig(), Rig()
+    k = 0
+    while True:  # up to a tracking cycle whose command differs from the previous one
+        for rig in (rig_a, rig_b):
+            rig.position_m = 1e-6 * math.sin(0.05 * k)
+        before = b._sent_a  # noqa: SLF001
+        counter_before = b._cmd_counter  # noqa: SLF001 -- the alive counter the next VALVE_CMD carries
+        run_cycle(a, rig_a, k)
+        run_cycle(b, rig_b, k)
+        k += 1
+        if a.law_ran and k > 60 and b._sent_a != before:  # noqa: SLF001
+            break
+        assert k < 400
+    b.command_withheld()
+    assert b.withheld_commands == 1 and b._sent_a == before  # noqa: SLF001
+    assert b.controller._u_sat == before  # noqa: SLF001 -- the predictor's input
+    assert b._cmd_counter == counter_before != a._cmd_counter  # noqa: SLF001
+    for rig in (rig_a, rig_b):
+        rig.position_m = 1e-6 * math.sin(0.05 * k)
+    run_cycle(a, rig_a, k)
+    run_cycle(b, rig_b, k)
+    assert b.spool_m == a.spool_m  # on-sync: the withheld command would only act from this SYNC on ...
+    run_cycle(a, rig_a, k + 1)
+    run_cycle(b, rig_b, k + 1)
+    assert b.spool_m != a.spool_m  # ... so b's valve model ran the last period on the older current
+    assert b.summary()["withheld_commands"] == 1

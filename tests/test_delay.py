@@ -15,6 +15,8 @@ from hydrarc.emulator.plant import PaperReducedPlant, PlantParams
 from hydrarc.sim.cli import main
 from hydrarc.sim.runner import SimConfig, hold_segments, simulate, summarize
 
+IDEAL = SimConfig(actuation="on-receipt")  # the paper's loop: each command acts at its sample
+
 
 def test_hold_segments():
     assert hold_segments(0.004, 1e-3, 0.0, 0.1, 0.2) == ((0.004, 1e-3, 0.2),)
@@ -48,7 +50,7 @@ def test_offline_plant_switches_the_current_delay_after_each_sample(monkeypatch,
         return made[-1]
 
     monkeypatch.setattr(runner, "make_plant", make)
-    r = simulate("fast-sine", "arcd", SimConfig(delay_s=delay_s), duration_s=0.05)
+    r = simulate("fast-sine", "arcd", SimConfig(actuation="on-receipt", delay_s=delay_s), duration_s=0.05)
     calls, u = made[0].calls, r.current_a
     if delay_s == 0.0:  # the plain zero-order hold: one step of T per period with u[k]
         assert calls == [(float(u[k]), 1e-3) for k in range(len(u))]
@@ -60,8 +62,8 @@ def test_offline_plant_switches_the_current_delay_after_each_sample(monkeypatch,
 
 
 def test_zero_delay_and_zero_compensation_change_nothing():
-    a = simulate("sine-disturbance", "arcd", duration_s=0.3)
-    b = simulate("sine-disturbance", "arcd", SimConfig(delay_s=0.0, controller=ControllerParams(delay_compensation_s=0.0)),
+    a = simulate("sine-disturbance", "arcd", IDEAL, duration_s=0.3)
+    b = simulate("sine-disturbance", "arcd", SimConfig(actuation="on-receipt", delay_s=0.0, controller=ControllerParams(delay_compensation_s=0.0)),
                  duration_s=0.3)
     assert np.array_equal(a.error_m, b.error_m) and np.array_equal(a.current_a, b.current_a)
     assert np.array_equal(a.theta_hat, b.theta_hat)
@@ -69,13 +71,18 @@ def test_zero_delay_and_zero_compensation_change_nothing():
 
 def test_delay_config_and_command_line_are_checked(capsys):
     with pytest.raises(ConfigError, match="delay_s"):
-        from_mapping(SimConfig, {"delay_s": 1e-3})
+        from_mapping(SimConfig, {"actuation": "on-receipt", "delay_s": 1e-3})
+    with pytest.raises(ConfigError, match="on-receipt actuation only"):
+        from_mapping(SimConfig, {"delay_s": 1e-4})  # on-sync: the delay is the period
     with pytest.raises(SystemExit) as exc:
         main(["--scenario", "sine", "--controller", "arcd", "--delay", "0.001"])
     assert exc.value.code == 2 and "--delay" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         main(["--scenario", "sine", "--controller", "arcd", "--delay", "-1e-4"])
     assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["--scenario", "sine", "--controller", "arcd", "--actuation", "on-sync", "--delay", "1e-4"])
+    assert exc.value.code == 2 and "--delay: applies to --actuation on-receipt" in capsys.readouterr().err
 
 
 def test_shift_reference_is_exact_for_a_quartic():
@@ -97,8 +104,8 @@ def test_predictor_follows_the_paper_plant():
         s = plant.step(s, 0.02, 0.0, 1e-3)
     o = plant.outputs(s)
     d, u = 5e-4, -0.01
-    pred = DelayPredictor(design, d).predict(o.position_m, o.velocity_mps, o.load_pressure_pa / design.sc3,
-                                             o.spool_m / design.sc4, design.theta_true, u)
+    pred = DelayPredictor(design).predict(o.position_m, o.velocity_mps, o.load_pressure_pa / design.sc3,
+                                          o.spool_m / design.sc4, design.theta_true, u, d)
     q = plant.outputs(plant.step(s, u, 0.0, d))
     truth = (q.position_m, q.velocity_mps, q.load_pressure_pa / design.sc3, q.spool_m / design.sc4)
     start = (o.position_m, o.velocity_mps, o.load_pressure_pa / design.sc3, o.spool_m / design.sc4)
@@ -124,11 +131,53 @@ def test_half_a_millisecond_breaks_arcd_and_the_predictor_restores_it(scenario):
     """The margin claim (docs/paper-reproduction.md): at d = 0.5 ms the uncompensated ARC(d)
     saturates the valve and loses the track; with the predictor it tracks within 10 % of d = 0."""
     dur = 0.6 if scenario == "fast-sine" else 0.8
-    ideal = summarize(simulate(scenario, "arcd", duration_s=dur))
-    late = summarize(simulate(scenario, "arcd", SimConfig(delay_s=5e-4), duration_s=dur))
-    fixed = summarize(simulate(scenario, "arcd", SimConfig(delay_s=5e-4, controller=ControllerParams(
+    ideal = summarize(simulate(scenario, "arcd", IDEAL, duration_s=dur))
+    late = summarize(simulate(scenario, "arcd", SimConfig(actuation="on-receipt", delay_s=5e-4), duration_s=dur))
+    fixed = summarize(simulate(scenario, "arcd", SimConfig(actuation="on-receipt", delay_s=5e-4, controller=ControllerParams(
         delay_compensation_s=5e-4)), duration_s=dur))
     assert late["max_abs_current_a"] >= 0.0999 and late["max_abs_error_m"] > 10 * ideal["max_abs_error_m"]
     assert fixed["max_abs_current_a"] < 0.08
     assert fixed["max_abs_error_m"] < 1.1 * ideal["max_abs_error_m"]
     assert fixed["theta_within_bounds"]
+
+
+def test_on_sync_plant_runs_each_period_on_the_previous_command(monkeypatch):
+    made = []
+    original = runner.make_plant
+
+    def make(kind, params):
+        made.append(_Recorder(original(kind, params)))
+        return made[-1]
+
+    monkeypatch.setattr(runner, "make_plant", make)
+    r = simulate("fast-sine", "arcd", SimConfig(actuation="on-sync"), duration_s=0.05)
+    u = r.current_a
+    prev = np.concatenate(([0.0], u[:-1]))
+    assert made[0].calls == [(float(prev[k]), 1e-3) for k in range(len(u))]
+    assert np.any(u != prev)
+
+
+def test_horizon_is_data_one_period_predicted_equals_the_configured_prediction():
+    """step(horizon_s=d) is the same law as delay_compensation_s = d; horizon 0 is the plain law."""
+    ref = (0.0, 0.01, 0.2, 1.0, 0.0)
+    plain = make_controller("arcd", ControllerParams())
+    comp = make_controller("arcd", ControllerParams(delay_compensation_s=5e-4))
+    a = plain.step(0.0, 0.0, 1e5, 1e-6, ref, 1e-3, 5e-4)
+    b = comp.step(0.0, 0.0, 1e5, 1e-6, ref, 1e-3)
+    assert a == b
+    plain.reset()
+    assert plain.step(0.0, 0.0, 1e5, 1e-6, ref, 1e-3, 0.0) == make_controller("arcd").step(
+        0.0, 0.0, 1e5, 1e-6, ref, 1e-3)
+    assert math.isnan(plain.step(0.0, 0.0, 1e5, 1e-6, ref, 1e-3, -1e-4))  # a negative horizon is refused
+
+
+@pytest.mark.parametrize("scenario", ["sine", "sine-disturbance", "fast-sine", "point-to-point"])
+def test_on_sync_arcd_tracks_within_1_3x_of_the_ideal_loop(scenario):
+    """One whole period of actuation delay, predicted: within 1.3x of the paper's ideal loop
+    (issue 8; measured 1.14-1.17x on the sines)."""
+    ideal = summarize(simulate(scenario, "arcd", IDEAL))
+    sync = summarize(simulate(scenario, "arcd", SimConfig(actuation="on-sync")))
+    assert sync["max_abs_error_m"] < 1.3 * ideal["max_abs_error_m"]
+    assert sync["theta_within_bounds"]
+    if scenario != "sine-disturbance":  # the 196 N step at t = 0 is not predicted: a few saturated samples
+        assert sync["max_abs_current_a"] < 0.1

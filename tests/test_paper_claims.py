@@ -13,7 +13,7 @@ import functools
 import numpy as np
 import pytest
 
-from hydrarc.sim.runner import SCENARIOS, SimResult, simulate, summarize
+from hydrarc.sim.runner import SCENARIOS, SimConfig, SimResult, simulate, summarize
 
 PAPER_CONTROLLERS = ("arcd", "arcs", "drc")
 PS_PA = 10_342_500.0
@@ -22,7 +22,8 @@ RATED_CURRENT_A = 0.1
 
 @functools.lru_cache(maxsize=None)
 def run(scenario: str, controller: str) -> SimResult:
-    return simulate(scenario, controller)
+    # the paper's loop: each command acts at its sample instant (on-sync is tested in test_delay)
+    return simulate(scenario, controller, SimConfig(actuation="on-receipt"))
 
 
 def stats(scenario: str, controller: str) -> dict:

@@ -11,8 +11,14 @@ the present estimate ``theta_hat`` (paper eqs. 5-7 and the estimated dynamics of
 
     x1' = x2
     x2' = th1 (x3 - b_bar x2 - Ffc_bar(x2)) + th2
-    x3' = th3 (-A_bar x2 - Ctm_bar x3 + g3(x3, x4) x4),   g3 = sqrt(Ps_bar - sgn(x4) x3)
+    x3' = f(x1) th3 (-A_bar x2 - Ctm_bar x3 + g3(x3, x4) x4),   g3 = sqrt(Ps_bar - sgn(x4) x3)
     x4' = (-x4 + Kv_bar u[k-1]) / tau_v
+
+``f(x1) = 1 / (1 - (2 A x1 / Vt)^2)`` is the stiffness of two real chambers ``V1,2 = Vt/2 +- A x1``
+relative to mid-stroke (``4 beta_e/Vt`` is the paper's mid-stroke value): 2.3 at +-0.15 m on the
+rig, where a one-period prediction without it saturated the valve on the end-to-end move
+(two-chamber plant, max |e1| 4.7e-4 m instead of 2.3e-5 m); ``total_volume_m3: 0`` turns it off.
+The law itself keeps the paper's constant model (its robustness covers the rest).
 
 ``x4`` is integrated exactly (first-order lag under a constant current), ``x1..x3`` by one
 classical RK4 step over ``d`` (with the exact ``x4`` at ``d/2`` and ``d``). One Heun step is not
@@ -61,7 +67,8 @@ class DelayPredictor:
     cycle; the valve-lag factors are cached for the last horizon (one ``exp`` pair per change).
     """
 
-    __slots__ = ("design", "delay_s", "_decay", "_decay_half", "_b", "_a", "_c", "_ps", "_kv", "_fc", "_vc", "_g3min")
+    __slots__ = ("design", "delay_s", "_decay", "_decay_half", "_b", "_a", "_c", "_ps", "_kv", "_fc", "_vc", "_g3min",
+                 "_k_vt")
 
     def __init__(self, design: ArcDesign) -> None:
         self.design = design
@@ -71,6 +78,7 @@ class DelayPredictor:
         self._ps, self._kv = design.ps_bar, design.kv_bar
         self._fc, self._vc = design.fc_bar, design.vc
         self._g3min = design.g3_min
+        self._k_vt = design.two_a_over_vt
 
     def _rates(self, x2: float, x3: float, x4: float, th1: float, th2: float, th3: float) -> tuple[float, float]:
         """``(x2', x3')`` of the model at one point."""
@@ -85,6 +93,10 @@ class DelayPredictor:
         """The scaled state ``(x1, x2, x3, x4)`` at ``t + horizon_s`` under ``previous_current_a``
         [A] (the current the valve applies over that interval). ``horizon_s > 0`` [s]."""
         th1, th2, th3 = theta_hat
+        if self._k_vt:  # the oil spring stiffens towards the ends of the stroke (two real chambers)
+            r = self._k_vt * x1
+            r2 = r * r
+            th3 = th3 / (1.0 - (r2 if r2 < 0.9 else 0.9))
         d = horizon_s
         if d != self.delay_s:
             tau = self.design.tau_v

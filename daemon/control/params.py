@@ -82,6 +82,11 @@ class LawPlantConstants:
     sc4_m: float = spec(4.99e-7, gt=0.0, doc="spool scaling Sc4 [m]")
     coulomb_n: float = spec(0.0, ge=0.0, doc="modelled Coulomb friction Fc [N]")
     coulomb_vc_mps: float = spec(0.005, gt=0.0, doc="tanh velocity scale vc [m/s] (Remark 3)")
+    total_volume_m3: float = spec(
+        1.3274e-4, ge=0.0,
+        doc="Vt = V01 + V02, chambers + hoses at mid-stroke [m^3]: the actuation-delay predictor's "
+            "position-dependent stiffness 4 beta_e/Vt / (1 - (2 A x/Vt)^2) (0: constant, the paper's "
+            "reduced model; the law itself always uses the constant)")
 
 
 @dataclass(frozen=True)
@@ -216,6 +221,7 @@ class ArcDesign:
     sc3: float
     sc4: float
     delay_compensation_s: float = 0.0  # prediction horizon of the delay compensation (0: off)
+    two_a_over_vt: float = 0.0  # 2 A / Vt [1/m] of the predictor's stiffness factor (0: constant)
 
     @property
     def theorem1_condition(self) -> tuple[float, float, float]:
@@ -276,4 +282,5 @@ def resolve_design(params: ControllerParams) -> ArcDesign:
         vc=pc.coulomb_vc_mps,
         sc3=pc.sc3_pa, sc4=pc.sc4_m,
         delay_compensation_s=params.delay_compensation_s,
+        two_a_over_vt=2.0 * pc.ram_area_m2 / pc.total_volume_m3 if pc.total_volume_m3 > 0.0 else 0.0,
     )
