@@ -102,9 +102,12 @@ def write_configs(out: Path, interface: str, channel: str, args, daemon_cpu: int
     d.setdefault("sensors", {})["velocity_source"] = args.velocity_source
     d.setdefault("controller", {})["law"] = args.controller
     d.setdefault("trajectory", {})["name"] = args.trajectory
-    # Over udp_multicast/vcan0 there is no wire time: the delay is compute + the IPC hop, measured
-    # here at p50 ~0.35-0.48 ms (benchmarks/README.md). --delay-compensation sets the prediction.
-    d.setdefault("controller", {}).setdefault("params", {})["delay_compensation_s"] = args.delay_compensation_s
+    # on-sync (default): the valve applies each command at the next SYNC and the law predicts to
+    # it; on-receipt: the command acts on arrival, 0.35-0.9 ms after its SYNC here (compute + the
+    # IPC hop, varying), and --delay-compensation-s sets the fixed prediction
+    d.setdefault("loop", {})["actuation"] = args.actuation
+    d.setdefault("controller", {}).setdefault("params", {})["delay_compensation_s"] = (
+        args.delay_compensation_s if args.actuation == "on-receipt" else 0.0)
     d["dbc"] = None  # the packaged dbc/hydrarc.dbc
     if args.sample_window_s is not None:
         d["loop"]["sample_window_s"] = args.sample_window_s
@@ -116,6 +119,7 @@ def write_configs(out: Path, interface: str, channel: str, args, daemon_cpu: int
     e = load_yaml(REPO / "config" / "emulator.yaml") or {}
     e["bus"] = dict(e.get("bus") or {}, interface=interface, channel=channel)
     e.setdefault("timing", {})["mode"] = args.emulator_timing
+    e.setdefault("valve_driver", {})["apply_mode"] = args.actuation
     e["dbc"] = None
     dpath, epath = out / "daemon.yaml", out / "emulator.yaml"
     dpath.write_text(yaml.safe_dump(d, sort_keys=False))
@@ -538,8 +542,10 @@ def main() -> int:
                     help="lockstep: the plant advances one period per SYNC and applies VALVE_CMD before the "
                          "next one, so transport latency cannot destabilise the loop (the daemon stays realtime)")
     ap.add_argument("--sample-window-s", type=float, default=None, help="override loop.sample_window_s")
+    ap.add_argument("--actuation", choices=("on-sync", "on-receipt"), default="on-sync",
+                    help="daemon loop.actuation and emulator valve_driver.apply_mode (default on-sync)")
     ap.add_argument("--delay-compensation-s", type=float, default=0.4e-3,
-                    help="controller.params.delay_compensation_s for the run [s] (default 0.4e-3)")
+                    help="on-receipt: controller.params.delay_compensation_s for the run [s] (default 0.4e-3)")
     ap.add_argument("--skip-controller-step", action="store_true")
     ap.add_argument("--out", help="folder for configs, logs, records (default: a new temp folder)")
     args = ap.parse_args()

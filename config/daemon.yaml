@@ -21,6 +21,7 @@ loop:
   command_guard_s: 5.0e-5       # realtime, on-sync: a driving VALVE_CMD not out this long before the next
                                 # SYNC is withheld (the valve keeps the previous one; the law knows)
   spin_s: 0.0002                # realtime: busy-wait before each deadline (sleep in bus.recv before that)
+  max_start_late_s: 0.0004      # realtime: a SYNC later than this after its deadline is dropped (wait for the next)
   watchdog_s: 0.01              # realtime: a cycle starting this late -> SAFE (FaultCode WATCHDOG)
   duration_s: null              # null: run until SIGTERM/SIGINT; --duration overrides
 

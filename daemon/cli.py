@@ -140,7 +140,7 @@ def _main(argv: Sequence[str] | None) -> int:
             lp = cfg.loop
             loop = DaemonLoop(core, bus, notifier, timing=lp.timing, sensor_timeout_s=lp.sensor_timeout_s,
                               sample_window_s=lp.sample_window_s, spin_s=lp.spin_s, watchdog_s=lp.watchdog_s,
-                              command_guard_s=lp.command_guard_s)
+                              command_guard_s=lp.command_guard_s, max_start_late_s=lp.max_start_late_s)
             stop["loop"] = loop
             if stop["requested"]:
                 loop.request_stop()

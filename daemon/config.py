@@ -5,7 +5,8 @@ Sections (every key optional; defaults are the paper's and the DBC's)::
     bus:         interface, channel, bitrate, receive_own_messages      (hydrarc.canbus.BusConfig)
     dbc:         null = the packaged dbc/hydrarc.dbc; a relative path is relative to the config file
     loop:        period_s, timing (realtime | lockstep), actuation (on-sync | on-receipt),
-                 sensor_timeout_s, sample_window_s, command_guard_s, spin_s, watchdog_s, duration_s
+                 sensor_timeout_s, sample_window_s, command_guard_s, spin_s, max_start_late_s,
+                 watchdog_s, duration_s
     controller:  law (arcd | arcs | drc | baseline), params (hydrarc.daemon.control.ControllerParams;
                  params.delay_compensation_s: with on-receipt actuation only, the sample ->
                  command-applied delay the ARC laws predict over; on-sync predicts to the next SYNC),
@@ -70,6 +71,9 @@ class LoopConfig:
         5e-5, ge=0.0, doc="realtime, on-sync: a VALVE_CMD not ready this long before the next SYNC is "
                           "withheld (the valve keeps the previous one, the law knows) [s]")
     spin_s: float = spec(0.0002, ge=0.0, doc="realtime: busy-wait this long before each deadline [s]")
+    max_start_late_s: float = spec(
+        0.0004, gt=0.0, doc="realtime: a SYNC that would go out later than this after its deadline is not "
+                            "sent; the loop waits for the next deadline (the slot counts as skipped) [s]")
     watchdog_s: float = spec(
         0.01, gt=0.0, doc="realtime: a cycle starting later than this after its deadline -> SAFE (WATCHDOG) [s]")
     duration_s: float | None = spec(None, gt=0.0, doc="stop after this much control time [s]; null: run until a signal")
@@ -77,6 +81,8 @@ class LoopConfig:
     def __post_init__(self) -> None:
         if not self.sample_window_s < self.period_s:
             raise ValueError(f"sample_window_s: must be < period_s ({self.sample_window_s:g} >= {self.period_s:g})")
+        if not self.max_start_late_s < self.period_s:
+            raise ValueError(f"max_start_late_s: must be < period_s ({self.max_start_late_s:g} >= {self.period_s:g})")
         if not self.command_guard_s < self.period_s:
             raise ValueError(f"command_guard_s: must be < period_s ({self.command_guard_s:g} >= {self.period_s:g})")
         if not self.spin_s < self.period_s:

@@ -32,7 +32,9 @@ samples are awaited until ``loop.sample_window_s`` after SYNC; the idle rest of 
 spent in ``bus.recv`` (operator frames, heartbeats) until ``loop.spin_s`` before the next
 deadline, then a short busy-wait. A cycle whose VALVE_CMD leaves after the next deadline is a
 deadline miss; cycles skipped after an overrun count as misses too (their slots are dropped so
-that the cycle grid stays on wall time). A start more than ``loop.watchdog_s`` late is a loop
+that the cycle grid stays on wall time), and so does a slot whose SYNC would go out more than
+``loop.max_start_late_s`` after its deadline (too late for its command to make the next SYNC:
+the loop waits for that one instead of starting a chain of late cycles). A start more than ``loop.watchdog_s`` late is a loop
 watchdog miss: the supervisor goes to SAFE (FaultCode WATCHDOG).
 
 systemd: ``READY=1`` once the bus is open and the first complete valid set of samples arrived;
@@ -203,7 +205,7 @@ class DaemonLoop:
     notifier : Notifier
         sd_notify sender (a disabled one outside systemd).
     timing : {"lockstep", "realtime"}
-    sensor_timeout_s, sample_window_s, spin_s, watchdog_s, command_guard_s : float
+    sensor_timeout_s, sample_window_s, spin_s, watchdog_s, command_guard_s, max_start_late_s : float
         See the module docstring (``loop:`` section of the config). The actuation mode is the
         core's (``core.on_sync``, from ``loop.actuation``).
     clock_ns : callable
@@ -220,7 +222,7 @@ class DaemonLoop:
 
     def __init__(self, core: ControlCycle, bus: can.BusABC, notifier: Notifier, *, timing: str,
                  sensor_timeout_s: float, sample_window_s: float, spin_s: float, watchdog_s: float,
-                 command_guard_s: float = 5e-5, clock_ns: Callable[[], int] = time.monotonic_ns, record_timing: bool = False,
+                 command_guard_s: float = 5e-5, max_start_late_s: float = 4e-4, clock_ns: Callable[[], int] = time.monotonic_ns, record_timing: bool = False,
                  record_capacity: int = 200_000,
                  on_cycle: Callable[[ControlCycle], None] | None = None) -> None:
         if timing not in ("lockstep", "realtime"):
@@ -235,6 +237,7 @@ class DaemonLoop:
         self.spin_ns = int(spin_s * 1e9)
         self.watchdog_ns = int(watchdog_s * 1e9)
         self.command_guard_ns = int(command_guard_s * 1e9)
+        self.max_start_late_ns = int(max_start_late_s * 1e9)
         self._t_origin_ns = 0  # realtime: the first deadline, control time 0
         self.clock_ns = clock_ns
         self.record_timing = record_timing
@@ -420,8 +423,17 @@ class DaemonLoop:
                 pass
             t_sync = clock()
             late = t_sync - deadline
-            if late >= period_ns:  # overran by whole periods: drop those slots, stay on the grid
-                skip = late // period_ns
+            if late > self.watchdog_ns:
+                self.timing.watchdog_misses += 1
+                core.loop_watchdog_miss()
+            # overran by whole periods: drop those slots, stay on the grid; a SYNC too late in
+            # its slot for the command to make the next one drops that slot too (else one stall
+            # makes several late cycles in a row, each command withheld)
+            skip = late // period_ns
+            too_late = late - skip * period_ns > self.max_start_late_ns
+            if too_late:
+                skip += 1
+            if skip:
                 if max_cycles is not None and k + skip >= max_cycles:
                     skip = max_cycles - k  # only the slots of the run count, not those after its end
                 self.timing.skipped_cycles += skip
@@ -430,9 +442,8 @@ class DaemonLoop:
                 deadline += skip * period_ns
                 if max_cycles is not None and k >= max_cycles:
                     return True
-            if late > self.watchdog_ns:
-                self.timing.watchdog_misses += 1
-                core.loop_watchdog_miss()
+                if too_late:
+                    continue  # wait for that deadline
             self._drain()  # frames queued during the spin belong to the previous cycle
             self._send(self._sync_msg, core.begin_cycle(k, t_sync))
             # the law needs ENCODER and PRESSURE only; VALVE_STATUS (monitoring, every 5th
@@ -563,7 +574,7 @@ def run_with_emulator(daemon_cfg, emulator_cfg, *, channel: str | None = None, c
     loop = DaemonLoop(core, daemon_bus, notifier or Notifier(None), timing=lp.timing,
                       sensor_timeout_s=lp.sensor_timeout_s, sample_window_s=lp.sample_window_s,
                       spin_s=lp.spin_s, watchdog_s=lp.watchdog_s, command_guard_s=lp.command_guard_s,
-                      record_timing=record_timing)
+                      max_start_late_s=lp.max_start_late_s, record_timing=record_timing)
     try:
         result = loop.run(max_cycles if max_cycles is not None else lp.max_cycles)
     finally:

@@ -150,6 +150,7 @@ class EmulatorNode:
         self.cycles = 0                   #: valid SYNCs answered
         self._started_wall_ns = clock_ns()
         self._last_rx_wall_ns = self._started_wall_ns
+        self._last_sync_wall_ns = self._started_wall_ns
         self._next_hb_wall_ns = self._started_wall_ns
         self._synced_since_hb = False
         self._first_sync = True
@@ -262,23 +263,29 @@ class EmulatorNode:
         if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
             return
         if fid == self._sync_id:
-            self._last_rx_wall_ns = wall_ns
+            self._last_rx_wall_ns = self._last_sync_wall_ns = wall_ns
             now = self.t_ns if self.lockstep else wall_ns - self._started_wall_ns
             if self.sync_checker.check(msg.data, msg.dlc, now) == ACCEPTED:
                 self._on_sync(self.sync_checker.values[self._i_sync_counter], wall_ns)
         elif fid == self._cmd_id:
             self._last_rx_wall_ns = wall_ns
-            if not self.lockstep:
-                self.advance_to(wall_ns - self._started_wall_ns)
-            elif self._delay_ns and not self._first_sync and not self.driver.on_sync_apply:
-                self.advance_to(self.sync_t_ns + self._delay_ns)  # old current until the command lands
+            driver = self.driver
             checker = self.cmd_checker
-            reason = checker.check(msg.data, msg.dlc, self.t_ns)
+            now = self.t_ns if self.lockstep else wall_ns - self._started_wall_ns
+            reason = checker.check(msg.data, msg.dlc, now)
+            v = checker.values
+            acts_now = not driver.on_sync_apply or reason != ACCEPTED or v[self._i_failsafe]
+            if acts_now:  # the plant runs on the old input up to the instant this one acts
+                if not self.lockstep:
+                    self.advance_to(now)
+                elif self._delay_ns and not self._first_sync:
+                    self.advance_to(self.sync_t_ns + self._delay_ns)  # old current until the command lands
+                now = self.t_ns
+            # (on-sync, a plain command only waits for the next SYNC: nothing to integrate now)
             if reason == ACCEPTED:
-                v = checker.values
-                self.driver.on_command(bool(v[self._i_enable]), bool(v[self._i_failsafe]), v[self._i_current], self.t_ns)
+                driver.on_command(bool(v[self._i_enable]), bool(v[self._i_failsafe]), v[self._i_current], now)
             else:
-                self.driver.on_rejected(reason, self.t_ns)
+                driver.on_rejected(reason, now)
 
     def idle(self, wall_ns: int) -> None:
         """Periodic work between frames: real-time advance, timeouts, heartbeats."""
@@ -316,12 +323,19 @@ class EmulatorNode:
         if self.lockstep:  # wake for the silence timeout, then for the silent heartbeats
             until_silent = max(0, self._last_rx_wall_ns + self._wall_timeout_ns - wall_ns)
             return max(until_hb, until_silent) * 1e-9 + 1e-4
-        return min(until_hb * 1e-9, 0.001)  # real time: poll the command timeout every ms
+        # real time: poll the command timeout every period, and wake 3/4 of a period after the
+        # last SYNC to integrate the plant up to now (the input is constant until the next SYNC
+        # on-sync), so that answering the next SYNC costs a quarter period of physics, not one
+        until_pre = self._last_sync_wall_ns + (3 * self.period_ns) // 4 - wall_ns
+        wait = until_pre if 0 < until_pre < self.period_ns else self.period_ns
+        return min(until_hb, wait) * 1e-9
 
     def run(self, should_stop: Callable[[], bool]) -> None:
         """Serve the bus until ``should_stop()`` is true, then send STOPPING heartbeats."""
         clock, bus, handle, idle = self.clock_ns, self.bus, self.handle, self.idle
         self.send_heartbeats(NodeState.INIT, clock() * 1e-9)
+        idle_every_ns = self.period_ns
+        next_idle = clock()
         while not should_stop():
             now = clock()
             msg = bus.recv(timeout=min(self._idle_wait_s(now), 0.1))
@@ -330,5 +344,8 @@ class EmulatorNode:
                 handle(msg, now)
                 if self.lockstep and now < self._next_hb_wall_ns:
                     continue  # lock-step hot path: straight back to the bus
+                if not self.lockstep and now < next_idle:
+                    continue  # realtime: the SYNCs advance the plant; idle work once a period
             idle(now)
+            next_idle = now + idle_every_ns
         self.send_heartbeats(NodeState.STOPPING, clock() * 1e-9)

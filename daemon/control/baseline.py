@@ -22,19 +22,28 @@ pressure that the planned acceleration needs. Velocity feed-forward through the 
 orifice equation (with the measured ``PL``) removes the velocity lag of a P loop; ``tau_v xd''``
 cancels the valve's first-order lag to first order.
 
-Tuning method (``python -m hydrarc.sim.baseline_tuning``; table in ``docs/paper-reproduction.md``):
-a grid over ``Kx`` (50-550 1/s), ``Kp`` (1e-8-1.2e-7), ``Ki`` (0 or 0.1 Kx^2) and the high-pass
-time constant (0.05, 0.2, 1 s); a candidate is admissible if the linearised loop (valve lag,
-orifice, compressibility, mass, 1 ms zero-order hold, the controller's discrete states) keeps
-a **6 dB gain margin**; among the admissible ones the winner minimises the geometric mean over
-the four paper scenarios (offline nonlinear model, 2 s each) of the maximum tracking error.
-Result: ``Kx = 300 1/s``, ``Kp = 6e-8 m/(s Pa)``, ``T = 1 s``, ``Ki = 0`` (gain margin 2.03, on
-the constraint: the loop is as stiff as the margin allows). The integrator lost in every
-pairing: with the feed-forward and the pressure feedback the steady error under a constant
-force is already small, and the extra phase lag costs margin. Note the valve bandwidth
-(``1/tau_v = 157 rad/s``) is below the hydraulic mode, so pressure feedback through the valve
-cannot damp that mode as the textbook ``zeta = (4 beta_e/Vt) A Kp/(2 omega_h)`` suggests; the
-gain margin, not a damping target, is what limits the gains.
+Tuning method (``python -m hydrarc.sim.baseline_tuning``; table in ``docs/paper-reproduction.md``),
+done on the loop the rig runs: on-sync actuation, each command taking effect one period (1 ms)
+after its samples, which this law does not predict across. A grid over ``Kx`` (50-550 1/s),
+``Kp`` (1e-8-1.2e-7), ``Ki`` (0 or 0.1 Kx^2) and the high-pass time constant (0.05, 0.2, 1 s),
+then a finer grid around its winner (``Kx`` x0.5-2, ``Kp`` x0.6-2, ``Ki`` 0-0.1 Kx^2, ``T``
+0.02-1 s: with the delay the admissible ``Kp`` band is ~0.5-2e-8, which the coarse steps only
+touch); a candidate is admissible if the linearised loop (valve lag, orifice, compressibility,
+mass, 1 ms zero-order hold, the one-period delay, the controller's discrete states) keeps a
+**6 dB gain margin** at rest and in steady motion up to 0.432 m/s (with the delay the worst
+case is in motion: the flow linearisation's measured-PL term and the orifice's pressure-flow
+coefficient cancel only in steady state); among the admissible ones the winner minimises the
+geometric mean over the four paper scenarios (offline nonlinear model, on-sync, 2 s each) of
+the maximum tracking error.
+Result: ``Kx = 70 1/s``, ``Kp = 1.4e-8 m/(s Pa)``, ``T = 0.05 s``, ``Ki = 0`` (gain margin 2.21,
+set by the 0.432 m/s operating point, 2.47 at rest; checked on the nonlinear model: 2.5x these
+gains still track in all four scenarios). The integrator lost narrowly to its ``Ki = 0`` twin.
+The ideal-loop tuning (no delay) was ``Kx = 300``, ``Kp = 6e-8``, ``T = 1 s`` (margin 2.03);
+with the one-period delay it is unstable at rest (margin 0) and the loop sits in a limit cycle
+of ~1.5e-4 m. Note the valve bandwidth (``1/tau_v = 157 rad/s``) is below the hydraulic mode,
+so pressure feedback through the valve cannot damp that mode as the textbook
+``zeta = (4 beta_e/Vt) A Kp/(2 omega_h)`` suggests; the gain margin, not a damping target, is
+what limits the gains.
 The baseline is given the *nominal* plant (m = 100 kg, 4 beta_e/Vt), i.e. more prior knowledge
 than the ARC's initial estimate -- it is not detuned to flatter ARC.
 """

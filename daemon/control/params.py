@@ -93,15 +93,17 @@ class LawPlantConstants:
 class BaselineParams:
     """The rig engineer's baseline: P(I) position loop, flow-linearised velocity feed-forward,
     load-pressure feedback (see :mod:`hydrarc.daemon.control.baseline` for the law and the
-    tuning method; the defaults are the result of that method on the paper's plant).
+    tuning method; the defaults are the result of that method on the paper's plant with the
+    rig's on-sync actuation, one period of delay -- the ideal-loop tuning was Kx = 300,
+    Kp = 6e-8, T = 1 s, unstable with that delay).
     """
 
-    position_gain_per_s: float = spec(300.0, ge=0.0, doc="K_x: commanded velocity per m of error [1/s]")
+    position_gain_per_s: float = spec(70.0, ge=0.0, doc="K_x: commanded velocity per m of error [1/s]")
     integral_gain_per_s2: float = spec(0.0, ge=0.0, doc="K_i: integral action [1/s^2]")
     pressure_feedback_m_per_s_per_pa: float = spec(
-        6.0e-8, ge=0.0, doc="K_p: velocity command removed per Pa of dynamic load pressure [m/(s Pa)]")
+        1.4e-8, ge=0.0, doc="K_p: velocity command removed per Pa of dynamic load pressure [m/(s Pa)]")
     pressure_highpass_s: float = spec(
-        1.0, gt=0.0, doc="time constant of the high-pass on the pressure feedback [s] (dynamic pressure feedback)")
+        0.05, gt=0.0, doc="time constant of the high-pass on the pressure feedback [s] (dynamic pressure feedback)")
     acceleration_feedforward: bool = spec(True, doc="add the load pressure m xd''/A of the assumed mass")
     integral_limit_mps: float = spec(0.05, ge=0.0, doc="clamp of the integral term [m/s] (anti-windup)")
 
