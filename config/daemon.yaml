@@ -17,7 +17,7 @@ loop:
   actuation: on-sync            # the valve driver applies VALVE_CMD at the next SYNC (CANopen sync RPDO;
                                 # the emulator's valve_driver.apply_mode) | on-receipt (asynchronous driver)
   sensor_timeout_s: 0.5         # lockstep: wall-clock wait for a cycle's samples before it runs without them
-  sample_window_s: 0.0007       # realtime: wait at most this long after SYNC for the cycle's samples
+  sample_window_s: 0.0008       # realtime: wait at most this long after SYNC for the cycle's samples
   command_guard_s: 5.0e-5       # realtime, on-sync: a driving VALVE_CMD not out this long before the next
                                 # SYNC is withheld (the valve keeps the previous one; the law knows)
   spin_s: 0.0002                # realtime: busy-wait before each deadline (sleep in bus.recv before that)

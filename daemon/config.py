@@ -66,7 +66,7 @@ class LoopConfig:
     sensor_timeout_s: float = spec(
         0.5, gt=0.0, le=60.0, doc="lockstep: wall-clock wait for a cycle's samples before it runs without them [s]")
     sample_window_s: float = spec(
-        0.0007, gt=0.0, doc="realtime: wait at most this long after SYNC for the cycle's samples [s]")
+        0.0008, gt=0.0, doc="realtime: wait at most this long after SYNC for the cycle's samples [s]")
     command_guard_s: float = spec(
         5e-5, ge=0.0, doc="realtime, on-sync: a VALVE_CMD not ready this long before the next SYNC is "
                           "withheld (the valve keeps the previous one, the law knows) [s]")

@@ -788,14 +788,32 @@ class ControlCycle:
         return self.supervisor.drive
 
     def command_withheld(self) -> None:
-        """The shell did not send this cycle's VALVE_CMD (not ready before the next SYNC, or
-        the bus refused it): the valve keeps the previous command, so the core's record of it,
-        the law's predictor input and the alive counter are put back (the next command carries
-        the counter this one would have used: no gap at the valve driver)."""
+        """The shell did not send this cycle's VALVE_CMD (the bus refused it): the valve keeps
+        the previous command, so the core's record of it, the law's predictor input and the
+        alive counter are put back (the next command carries the counter this one would have
+        used: no gap at the valve driver)."""
         self._sent_a = self._sent_before_a
         self._cmd_counter = self._cmd_counter_before
         self.controller.note_applied_current(self._sent_a)
         self.withheld_commands += 1
+
+    def repeat_command(self) -> bytes:
+        """The last command again, with the next alive counter: the shell sends it when it
+        drops slots (an overrun or a stall of the loop), so that the valve driver's command
+        timeout keeps meaning "the daemon stopped commanding". On-sync it takes effect at the
+        next SYNC and changes nothing (the valve applies that current already). Pure."""
+        sup = self.supervisor
+        return self._encode_command(sup.valve_enable, sup.command_failsafe, self._sent_a)
+
+    def hold_command(self) -> bytes:
+        """This cycle's driving VALVE_CMD is too late for its SYNC: it is withheld and replaced
+        by a *hold* -- the same Enable and FailSafe bits, the current the valve already applies.
+        Sent before the next SYNC it changes nothing at the valve (which keeps the previous
+        command, as the core now records), but it keeps the driver's command timeout fed, so
+        that only a daemon that really stopped commanding trips it. Returns the payload."""
+        self.command_withheld()
+        sup = self.supervisor
+        return self._encode_command(sup.valve_enable, sup.command_failsafe, self._sent_a)
 
     # ------------------------------------------------------------------ frames out
     def _encode_command(self, enable: int, failsafe: int, current_a: float) -> bytes:

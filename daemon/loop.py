@@ -18,9 +18,9 @@ VALVE_CMD it received after SYNC k at SYNC k+1, the instant the next samples are
 and the law computes the command for the state predicted at the next deadline (``horizon_s``).
 VALVE_CMD k goes out on the same socket before SYNC k+1, so it cannot arrive after it. A
 driving command that is not ready ``loop.command_guard_s`` before the next deadline is
-*withheld*, not sent late (the valve holds the previous one, and the core knows it: its
-predictor and spool model use what the valve really applies); a command that disables or asks
-for the fail-safe always goes out. ``on-receipt`` -- the driver applies each command when it
+*withheld*, not sent late: a *hold* goes out instead (the current the valve already applies, so
+its command timeout stays fed) and the core knows it (its predictor and spool model use what the
+valve really applies); a command that disables or asks for the fail-safe always goes out. ``on-receipt`` -- the driver applies each command when it
 arrives; the law predicts the configured ``delay_compensation_s``.
 
 ``realtime`` -- cycle ``k`` starts at the absolute deadline ``t0 + k * period`` of
@@ -421,8 +421,8 @@ class DaemonLoop:
                 break
             while clock() < deadline:
                 pass
-            t_sync = clock()
-            late = t_sync - deadline
+            self._drain()  # frames queued during the spin belong to the previous cycle
+            late = clock() - deadline
             if late > self.watchdog_ns:
                 self.timing.watchdog_misses += 1
                 core.loop_watchdog_miss()
@@ -442,10 +442,15 @@ class DaemonLoop:
                 deadline += skip * period_ns
                 if max_cycles is not None and k >= max_cycles:
                     return True
+                if core.cycles:  # the loop is alive: feed the valve's command timeout now
+                    self._send_command(core.repeat_command())
                 if too_late:
                     continue  # wait for that deadline
-            self._drain()  # frames queued during the spin belong to the previous cycle
-            self._send(self._sync_msg, core.begin_cycle(k, t_sync))
+            sync_payload = core.begin_cycle(k, deadline)
+            # the sensors latch when SYNC goes out: read the clock right before the send, after
+            # everything else (a preemption before this point makes a late sample, not a wrong one)
+            t_sync = clock()
+            self._send(self._sync_msg, sync_payload)
             # the law needs ENCODER and PRESSURE only; VALVE_STATUS (monitoring, every 5th
             # cycle) is not waited for: the core accounts it when it arrives after the compute
             self._receive_until(t_sync + self.sample_window_ns, stop_when_complete=True, law_samples_only=True)
@@ -473,7 +478,8 @@ class DaemonLoop:
         t_core = clock()
         if (deadline_ns is not None and core.on_sync and core.command_drives
                 and t_core > next_deadline - self.command_guard_ns):
-            core.command_withheld()  # too late for its SYNC: the valve keeps the previous command
+            # too late for its SYNC: the valve keeps the previous command; say so (a hold)
+            self._send_command(core.hold_command())
             self.timing.withheld_commands += 1
         else:
             self._send_command(payload)

@@ -42,7 +42,9 @@ __all__ = ["ValveDriverConfig", "ValveDriver", "Event", "TRANSITIONS", "ValveSta
 class ValveDriverConfig:
     """``valve_driver:`` section of ``config/emulator.yaml``."""
 
-    command_timeout_s: float = spec(0.005, gt=0.0, doc="FAILSAFE when no valid VALVE_CMD for this long [s]")
+    command_timeout_s: float = spec(
+        0.01, gt=0.0, doc="FAILSAFE when no valid VALVE_CMD for this long [s] (10 periods: above the worst "
+                          "scheduling gap of a non-RT PC, a stall plus a compute outlier, ~6 ms measured)")
     max_counter_jump: int = spec(2, ge=1, le=14, doc="largest accepted alive-counter step (2: one lost frame tolerated)")
     failsafe_spool_offset_m: float = spec(0.0, ge=-1e-3, le=1e-3,
                                           doc="spool position held in FAILSAFE/FAULT (0: null) [m]")

@@ -13,6 +13,7 @@ import functools
 import numpy as np
 import pytest
 
+from hydrarc.daemon.control.params import IDEAL_LOOP_BASELINE, ControllerParams
 from hydrarc.sim.runner import SCENARIOS, SimConfig, SimResult, simulate, summarize
 
 PAPER_CONTROLLERS = ("arcd", "arcs", "drc")
@@ -22,8 +23,10 @@ RATED_CURRENT_A = 0.1
 
 @functools.lru_cache(maxsize=None)
 def run(scenario: str, controller: str) -> SimResult:
-    # the paper's loop: each command acts at its sample instant (on-sync is tested in test_delay)
-    return simulate(scenario, controller, SimConfig(actuation="on-receipt"))
+    # the paper's loop: each command acts at its sample instant (on-sync is tested in test_delay),
+    # the baseline with the gains its tuning method gives for that loop
+    return simulate(scenario, controller, SimConfig(actuation="on-receipt",
+                                                    controller=ControllerParams(baseline=IDEAL_LOOP_BASELINE)))
 
 
 def stats(scenario: str, controller: str) -> dict:

@@ -108,6 +108,13 @@ class BaselineParams:
     integral_limit_mps: float = spec(0.05, ge=0.0, doc="clamp of the integral term [m/s] (anti-windup)")
 
 
+#: The same method's result for the paper's ideal loop (each command acting at its sample
+#: instant, ``actuation: on-receipt`` with no delay): the matched baseline for that loop. With one
+#: period of actuation delay it is unstable at rest (gain margin 0), hence the defaults above.
+IDEAL_LOOP_BASELINE = BaselineParams(position_gain_per_s=300.0, pressure_feedback_m_per_s_per_pa=6e-8,
+                                     pressure_highpass_s=1.0)
+
+
 @dataclass(frozen=True)
 class ControllerParams:
     """The daemon's ``controller:`` section (ARC(d)/ARC(s)/DRC design constants + baseline).

@@ -1,0 +1,270 @@
+"""Timing robustness of the realtime loop, on a simulated clock (prints figures; not a test).
+
+Issue 8 §8. The real daemon shell (:class:`hydrarc.daemon.loop.DaemonLoop` in ``realtime``
+timing: absolute deadlines, sample window, withheld commands, dropped slots, the SYNC send time
+as control time and the interval to the next deadline as prediction horizon), the real core
+(:class:`ControlCycle`) and the real emulator node (``realtime`` mode, the valve applying each
+command at the next SYNC) run in one process on a *simulated* clock: a discrete-event bus
+delivers the emulator's answer to a SYNC after a drawn arrival delay, every ``compute`` call
+advances the clock by a drawn compute time, and now and then the daemon stalls before a SYNC.
+Nothing depends on this machine's speed or load: a run is a pure function of its seed.
+
+Distributions (from what benchmarks/README.md measured on this 2-core VM over udp_multicast):
+
+* sample arrival after SYNC (ENCODER, PRESSURE, VALVE_STATUS of one answer, in that order 20 us
+  apart): 80 % uniform 0.16-0.45 ms, 20 % uniform 0.45-0.9 ms (``--arrival-scale`` stretches it);
+* compute (samples in -> VALVE_CMD out): lognormal, median 90 us, p99 ~250 us; plus 1 % outliers
+  log-uniform 0.25-3 ms (median 0.87 ms);
+* a stall of the daemon before its SYNC (a missed slot): 1-3 ms, probability ``--stall-rate``
+  per cycle (default 1e-3, once a second).
+
+Each row: how the run ended, TRACKING cycles, max |e1| and RMS against the *ideal* loop (the
+same world with zero arrival delay, zero compute and no stalls: on-sync with the one-period
+delay exactly), deadline misses, skipped slots, withheld commands, late samples, held cycles,
+and the start lateness of the SYNCs (the sample-time jitter the law sees: p50/p99/max).
+
+    .venv/bin/python benchmarks/timing_robustness.py [--seconds 60] [--trajectory fast-sine]
+                                                    [--seeds 1,2,3] [--arrival-scale 1.0]
+                                                    [--stall-rate 1e-3] [--actuation on-sync]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import heapq
+import itertools
+import math
+import os
+import sys
+import time
+
+import can
+import numpy as np
+
+from hydrarc.config import from_mapping, load_yaml
+from hydrarc.daemon.config import DaemonConfig
+from hydrarc.daemon.cycle import ControlCycle
+from hydrarc.daemon.loop import DaemonLoop
+from hydrarc.daemon.service.sdnotify import Notifier
+from hydrarc.dbc.contract import load_contract
+from hydrarc.emulator.config import load_emulator_config
+from hydrarc.emulator.node import EmulatorNode
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MS = 1_000_000
+
+
+@dataclasses.dataclass(frozen=True)
+class TimingModel:
+    """The drawn delays (see the module docstring); all zero: the ideal loop."""
+
+    arrival_scale: float = 1.0
+    compute: bool = True
+    stall_rate: float = 1e-3
+    frame_gap_ns: int = 20_000   # between the frames of one answer (wire time of a frame ~ 0.1 ms at 1 Mbit/s)
+    tick_ns: int = 1_000         # every clock read costs this much (the code between two reads)
+
+
+class World:
+    """The simulated clock and the bus between the daemon and the emulator node."""
+
+    def __init__(self, model: TimingModel, seed: int) -> None:
+        self.model = model
+        self.rng = np.random.default_rng(seed)
+        self.now_ns = 0
+        self._queue: list[tuple[int, int, can.Message]] = []  # frames on their way to the daemon
+        self._seq = itertools.count()
+        self.node: EmulatorNode | None = None
+        self._node_idle_ns = 0
+        self._answer_at_ns = 0
+        self._answer_frames = 0
+        self.stalls = 0
+        self.stall_at: list[int] = []
+
+    # the clocks
+    def daemon_clock(self) -> int:
+        self.now_ns += self.model.tick_ns
+        return self.now_ns
+
+    def node_clock(self) -> int:
+        return self.now_ns
+
+    def _advance(self, t_ns: int) -> None:
+        """Time passes to ``t_ns``: the node's periodic idle work on the way."""
+        node = self.node
+        while self._node_idle_ns <= t_ns:
+            self.now_ns = max(self.now_ns, self._node_idle_ns)
+            node.idle(self.now_ns)
+            self._node_idle_ns += MS
+        self.now_ns = max(self.now_ns, t_ns)
+
+    # draws
+    def arrival_ns(self) -> int:
+        m = self.model
+        if m.arrival_scale == 0.0:
+            return 0
+        u = self.rng.random()
+        ms = self.rng.uniform(0.16, 0.45) if u < 0.8 else self.rng.uniform(0.45, 0.9)
+        return int(ms * m.arrival_scale * MS)
+
+    def compute_ns(self) -> int:
+        if not self.model.compute:
+            return 0
+        if self.rng.random() < 0.01:  # the tail beyond p99, log-uniform up to 3 ms
+            return int(0.25 * MS * math.exp(self.rng.uniform(0.0, math.log(12.0))))
+        return int(90_000 * math.exp(0.43 * self.rng.standard_normal()))  # p99 ~ 90 e^(2.33 * 0.43) ~ 245 us
+
+    # the emulator node's side of the bus
+    def node_sends(self, msg: can.Message) -> None:
+        t = self._answer_at_ns + self._answer_frames * self.model.frame_gap_ns
+        self._answer_frames += 1
+        heapq.heappush(self._queue, (max(t, self.now_ns), next(self._seq), msg))
+
+    # the daemon's side
+    def daemon_sends(self, msg: can.Message) -> None:
+        fid = msg.arbitration_id
+        if fid not in (self.sync_id, self.cmd_id):
+            return  # telemetry, heartbeat: nobody listens here
+        copy = can.Message(arbitration_id=fid, is_extended_id=False, dlc=msg.dlc, data=bytes(msg.data))
+        if fid == self.sync_id:  # the node answers after the drawn delay
+            self._answer_at_ns = self.now_ns + self.arrival_ns()
+            self._answer_frames = 0
+        else:
+            self._answer_at_ns = self.now_ns
+            self._answer_frames = 0
+        self.node.handle(copy, self.now_ns)
+
+    def daemon_recv(self, timeout_s: float | None) -> can.Message | None:
+        if self.model.stall_rate and self.rng.random() < self.model.stall_rate / 4:  # ~4 recv calls a cycle
+            self.stalls += 1
+            self.stall_at.append(self.now_ns)
+            self._advance(self.now_ns + int(self.rng.uniform(1.0, 3.0) * MS))
+        limit = self.now_ns + (int(timeout_s * 1e9) if timeout_s is not None else 10 * MS)
+        if self._queue and self._queue[0][0] <= limit:
+            t, _, msg = heapq.heappop(self._queue)
+            self._advance(t)
+            return msg
+        self._advance(limit)
+        return None
+
+
+class SimBus(can.BusABC):
+    """The daemon's bus: frames to and from :class:`World`."""
+
+    def __init__(self, world: World, side: str) -> None:  # noqa: D107 (no super().__init__: no config merging)
+        self.world = world
+        self.side = side
+        self._filters = None
+        self._periodic_tasks = []
+        self.channel_info = f"simulated {side}"
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:  # noqa: ARG002
+        if self.side == "daemon":
+            self.world.daemon_sends(msg)
+        else:
+            self.world.node_sends(msg)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        return self.world.daemon_recv(timeout)
+
+    def _recv_internal(self, timeout):  # pragma: no cover -- recv is overridden
+        return None, False
+
+    def shutdown(self) -> None:
+        pass
+
+
+def daemon_config(trajectory: str, controller: str, actuation: str) -> DaemonConfig:
+    data = load_yaml(os.path.join(REPO, "config", "daemon.yaml")) or {}
+    data.setdefault("supervisor", {})["auto_enable"] = True
+    data.setdefault("controller", {})["law"] = controller
+    data.setdefault("trajectory", {})["name"] = trajectory
+    data.setdefault("loop", {})["actuation"] = actuation
+    data["realtime"] = {}
+    if actuation == "on-receipt":  # the measured median of the varying delay, as a rig would set it
+        data["controller"].setdefault("params", {})["delay_compensation_s"] = 0.5e-3
+    return from_mapping(DaemonConfig, data)
+
+
+def run(model: TimingModel, seed: int, seconds: float, trajectory: str, controller: str,
+        actuation: str) -> dict:
+    contract = load_contract()
+    dcfg = daemon_config(trajectory, controller, actuation)
+    ecfg = load_emulator_config(os.path.join(REPO, "config", "emulator.yaml"), interface="virtual",
+                                channel="unused", timing="realtime")
+    ecfg = dataclasses.replace(ecfg, valve_driver=dataclasses.replace(ecfg.valve_driver, apply_mode=actuation))
+    world = World(model, seed)
+    world.sync_id = contract.message("SYNC").frame_id
+    world.cmd_id = contract.message("VALVE_CMD").frame_id
+    world.node = EmulatorNode(ecfg, SimBus(world, "node"), contract, clock_ns=world.node_clock)
+    core = ControlCycle(dcfg, contract)
+    core.warm_up()
+    inner = core.compute
+
+    def compute(t_s, now_ns, horizon_s=None):  # the core's real work, then the drawn compute time
+        out = inner(t_s, now_ns, horizon_s)
+        world._advance(world.now_ns + world.compute_ns())  # noqa: SLF001
+        return out
+
+    core.compute = compute  # type: ignore[method-assign]
+    lp = dcfg.loop
+    loop = DaemonLoop(core, SimBus(world, "daemon"), Notifier(None), timing="realtime",
+                      sensor_timeout_s=lp.sensor_timeout_s, sample_window_s=lp.sample_window_s,
+                      spin_s=lp.spin_s, watchdog_s=lp.watchdog_s, command_guard_s=lp.command_guard_s,
+                      max_start_late_s=lp.max_start_late_s, clock_ns=world.daemon_clock)
+    result = loop.run(int(round(seconds / dcfg.loop.period_s)))
+    s = core.summary()
+    t = loop.timing
+    return {"state": s["state"], "fault": s["fault"], "tracking_cycles": s["tracking_cycles"],
+            "cycles": s["cycles"], "slots": result.cycles + t.skipped_cycles,
+            "max_abs_error_m": s["max_abs_error_m"], "rms_error_m": s["rms_error_m"],
+            "max_abs_current_a": s["max_abs_current_a"], "deadline_misses": t.deadline_misses,
+            "skipped": t.skipped_cycles, "withheld": core.withheld_commands, "late": s["late_frames"],
+            "held": s["held_cycles"], "stalls": world.stalls, "start_late_us": t.start_late.report()}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--trajectory", choices=("sine", "fast-sine", "point-to-point", "hold"), default="fast-sine")
+    ap.add_argument("--controller", choices=("arcd", "arcs", "drc", "baseline"), default="arcd")
+    ap.add_argument("--actuation", choices=("on-sync", "on-receipt"), default="on-sync")
+    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument("--arrival-scale", type=float, default=1.0)
+    ap.add_argument("--stall-rate", type=float, default=1e-3)
+    args = ap.parse_args()
+    try:
+        seeds = [int(x) for x in args.seeds.split(",")]
+    except ValueError:
+        print(f"timing_robustness: --seeds: expected integers separated by commas, got {args.seeds!r}",
+              file=sys.stderr)
+        return 2
+    print(f"# {args.controller}, {args.trajectory}, {args.seconds:g} s, actuation {args.actuation}; two-chamber "
+          f"emulator (realtime mode), simulated clock; arrival x{args.arrival_scale:g}, stall rate "
+          f"{args.stall_rate:g}/cycle")
+    wall = time.monotonic()
+    ideal = run(TimingModel(arrival_scale=0.0, compute=False, stall_rate=0.0), 0, args.seconds,
+                args.trajectory, args.controller, args.actuation)
+    print(f"ideal (no delay, no compute time, no stalls): {ideal['state']}, max |e1| "
+          f"{ideal['max_abs_error_m'] * 1e6:.2f} um, rms {ideal['rms_error_m'] * 1e6:.3f} um "
+          f"({time.monotonic() - wall:.0f} s wall)")
+    print(f"{'seed':>4s} {'end':>22s} {'tracking':>9s} {'slots':>6s} {'max|e1| um':>10s} {'x ideal':>7s} "
+          f"{'rms um':>7s} {'x ideal':>7s} {'misses':>6s} {'skipped':>7s} {'withheld':>8s} {'late':>5s} "
+          f"{'held':>5s} {'stalls':>6s} {'start late p50/p99/max us':>26s}")
+    model = TimingModel(arrival_scale=args.arrival_scale, stall_rate=args.stall_rate)
+    for seed in seeds:
+        r = run(model, seed, args.seconds, args.trajectory, args.controller, args.actuation)
+        end = r["state"] if r["state"] == "TRACKING" else f"{r['state']} ({r['fault']})"
+        sl = r["start_late_us"]
+        e, rms = r["max_abs_error_m"] or math.nan, r["rms_error_m"] or math.nan
+        print(f"{seed:4d} {end:>22s} {r['tracking_cycles']:9d} {r['slots']:6d} {e * 1e6:10.2f} "
+              f"{e / ideal['max_abs_error_m']:7.2f} {rms * 1e6:7.3f} {rms / ideal['rms_error_m']:7.2f} "
+              f"{r['deadline_misses']:6d} {r['skipped']:7d} {r['withheld']:8d} {r['late']:5d} {r['held']:5d} "
+              f"{r['stalls']:6d} {sl['p50_us']:8.0f} /{sl['p99_us']:6.0f} /{sl['max_us']:7.0f}", flush=True)
+    print(f"# {time.monotonic() - wall:.0f} s wall")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
