@@ -79,8 +79,12 @@ def run_cycle(core: ControlCycle, rig: Rig, k: int, frames=None, *, encoder=True
         frames = []
         if encoder:
             frames.append(rig.encoder())
+        else:  # a dropout still uses up the node's counter value (one per SYNC, as the emulator)
+            rig.counters["ENCODER"] = (rig.counters["ENCODER"] + 1) % 15
         if pressure:
             frames.append(rig.pressure())
+        else:
+            rig.counters["PRESSURE"] = (rig.counters["PRESSURE"] + 1) % 15
         if sync_counter % 5 == 0:
             frames.append(rig.status())
     for fid, data in frames:
@@ -182,10 +186,12 @@ def test_reset_after_safe_needs_an_operator_and_re_engages():
     for k in range(15, 22):
         run_cycle(core, rig, k, encoder=False)
     assert core.supervisor.state == DaemonState.SAFE
-    k = 22
+    run_cycle(core, rig, 22)  # the first encoder frame after the dropout: a counter jump (rejected)
+    assert core.rejected_by_message()["ENCODER"] == {"COUNTER_JUMP": 1}
+    k = 23
     run_cycle(core, rig, k, [rig.encoder(), rig.pressure(), rig.status(), rig.operator(OperatorCommand.RESET)])
     assert core.supervisor.state == DaemonState.READY
-    for k in range(23, 35):
+    for k in range(24, 35):
         run_cycle(core, rig, k)
     assert core.supervisor.state == DaemonState.TRACKING and core.supervisor.drive
 
@@ -484,7 +490,7 @@ def _reference_spool(core: ControlCycle, delay_s: float, cycles: int, rig: Rig, 
     sent = [0.0, 0.0]  # u[k-2], u[k-1]
     out = []
     for k in range(cycles):
-        run_cycle(core, rig, k, encoder=not 60 <= k < 62, **kw)  # two held cycles while tracking
+        run_cycle(core, rig, k, encoder=k not in (60, 63), **kw)  # two held cycles while tracking
         t = k * 1e-3
         meas = 0.0 if core.fresh_bits & 4 else None
         if core.on_sync:
@@ -591,3 +597,42 @@ def test_a_withheld_command_is_taken_back_everywhere():
     run_cycle(b, rig_b, k + 1)
     assert b.spool_m != a.spool_m  # ... so b's valve model ran the last period on the older current
     assert b.summary()["withheld_commands"] == 1
+
+
+def test_a_sample_of_the_previous_sync_delayed_into_this_window_is_stale():
+    """Samples carry no SYNC number, but a node answers every SYNC with the next alive counter
+    (a dropout uses one up): the previous SYNC's ENCODER arriving after this SYNC (its own
+    answer late) is not taken for this cycle's sample -- a 0.5-1 ms older position on the fast
+    sine is 0.2-0.3 mm of false error."""
+    core, rig = make_core(), Rig()
+    for k in range(30):
+        run_cycle(core, rig, k)
+    k = 30
+    core.begin_cycle(k, k * PERIOD_NS)  # cycle 30: the encoder's answer is late (not in the window)
+    late_enc = rig.encoder(Position=1e-3)
+    core.on_frame(*rig.pressure(), 8, k * PERIOD_NS + 1000)
+    core.compute(k * 1e-3, k * PERIOD_NS + 2000)
+    assert not core.law_ran
+    k = 31
+    core.begin_cycle(k, k * PERIOD_NS)  # ... and arrives in cycle 31's window
+    core.on_frame(late_enc[0], late_enc[1], 8, k * PERIOD_NS + 100)
+    core.on_frame(*rig.pressure(), 8, k * PERIOD_NS + 1000)
+    core.compute(k * 1e-3, k * PERIOD_NS + 2000)
+    assert core.stale_frames == 1 and not core.law_ran and core.position_m != 1e-3
+    rig.frame("ENCODER")  # cycle 31's own answer, lost: it used up its counter value
+    run_cycle(core, rig, 32)
+    assert core.law_ran and core.summary()["stale_frames"] == 1
+
+
+def test_a_node_that_counts_one_behind_is_followed_after_three_frames():
+    """A node that missed a SYNC (its counter one behind the daemon's count from then on): three
+    frames in a row with the same lag re-anchor the attribution, so the loop runs on."""
+    core, rig = make_core(), Rig()
+    for k in range(30):
+        run_cycle(core, rig, k)
+    ran = []
+    for k in range(30, 36):  # SYNC 30 never reached the encoder node: no answer, no count
+        run_cycle(core, rig, k, [rig.pressure()] if k == 30 else None)
+        ran.append(core.law_ran)
+    assert ran == [False, False, False, True, True, True] and core.stale_frames == 2
+    assert core.supervisor.state == DaemonState.TRACKING
