@@ -121,17 +121,17 @@ def test_candump_log_decodes_with_the_dbc_and_every_cyclic_message_has_its_count
     assert n["TELEM_THETA"] == every("TELEM_THETA")            # 50 ms
     assert n["TELEM_STATUS"] == every("TELEM_STATUS") + 1      # + the last one at shutdown
     assert n["HB_HYDRARCD"] == every("HB_HYDRARCD") + 1        # + STOPPING
-    # VALVE_STATUS answers every 5th SYNC (SYNC counter 0, 5, 10); more only on a driver state
-    # change or, with the bus silent for a heartbeat period, with the heartbeat
+    # VALVE_STATUS answers every 5th SYNC (SYNC counter 0, 5, 10); more only at the first SYNC
+    # after a driver state change
     sync_codec = db.get_message_by_name("SYNC")
     fifth = sum(1 for f in window if f.can_id == sync_codec.frame_id
                 and sync_codec.decode(f.data)["SYNC_Counter"] % 5 == 0)
     assert fifth == every("VALVE_STATUS")
     assert fifth <= n["VALVE_STATUS"] <= fifth + 8
-    # emulator heartbeats run on wall time (100 ms): about one per 100 ms of the log
-    span_s = frames[-1].t_s - frames[0].t_s
+    # lockstep emulator heartbeats come with every 100th SYNC (heartbeat_period_s / period_s);
+    # the one of the last SYNC may follow the daemon's last frame, hence the range
     for name in ("HB_ENCODER", "HB_PRESSURE_NODE", "HB_VALVE_DRIVER"):
-        assert 0.5 * span_s / 0.1 - 2 <= decoded[name] <= 1.5 * span_s / 0.1 + 2, (name, decoded[name], span_s)
+        assert cycles // 100 - 1 <= n[name] <= cycles // 100, (name, n[name], cycles)
     # the daemon sends nothing else
     assert set(n) <= {"SYNC", "VALVE_CMD", "ENCODER", "PRESSURE", "VALVE_STATUS", "TELEM_TRACKING", "TELEM_THETA",
                       "TELEM_STATUS", "HB_HYDRARCD", "HB_ENCODER", "HB_PRESSURE_NODE", "HB_VALVE_DRIVER"}
