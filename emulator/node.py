@@ -151,6 +151,9 @@ class EmulatorNode:
         self._started_wall_ns = clock_ns()
         self._last_rx_wall_ns = self._started_wall_ns
         self._last_sync_wall_ns = self._started_wall_ns
+        self._last_frame_rx_ns = self._started_wall_ns
+        #: realtime on the real clock: sample and act at each frame's receive timestamp
+        self.rx_timestamps = not self.lockstep and clock_ns is time.monotonic_ns
         self._next_hb_wall_ns = self._started_wall_ns
         self._synced_since_hb = False
         self._first_sync = True
@@ -263,15 +266,17 @@ class EmulatorNode:
         if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
             return
         if fid == self._sync_id:
-            self._last_rx_wall_ns = self._last_sync_wall_ns = wall_ns
-            now = self.t_ns if self.lockstep else wall_ns - self._started_wall_ns
+            self._last_rx_wall_ns = wall_ns
+            rx_ns = self._rx_time_ns(msg, wall_ns)
+            self._last_sync_wall_ns = rx_ns
+            now = self.t_ns if self.lockstep else rx_ns - self._started_wall_ns
             if self.sync_checker.check(msg.data, msg.dlc, now) == ACCEPTED:
-                self._on_sync(self.sync_checker.values[self._i_sync_counter], wall_ns)
+                self._on_sync(self.sync_checker.values[self._i_sync_counter], rx_ns)
         elif fid == self._cmd_id:
             self._last_rx_wall_ns = wall_ns
             driver = self.driver
             checker = self.cmd_checker
-            now = self.t_ns if self.lockstep else wall_ns - self._started_wall_ns
+            now = self.t_ns if self.lockstep else self._rx_time_ns(msg, wall_ns) - self._started_wall_ns
             reason = checker.check(msg.data, msg.dlc, now)
             v = checker.values
             acts_now = not driver.on_sync_apply or reason != ACCEPTED or v[self._i_failsafe]
@@ -286,6 +291,22 @@ class EmulatorNode:
                 driver.on_command(bool(v[self._i_enable]), bool(v[self._i_failsafe]), v[self._i_current], now)
             else:
                 driver.on_rejected(reason, now)
+
+    def _rx_time_ns(self, msg: can.Message, wall_ns: int) -> int:
+        """Realtime: the instant the frame arrived (its kernel receive timestamp, on the monotonic
+        clock), not when this node got round to it -- a node starved for a few ms still latches
+        its samples and applies its command at the SYNC's arrival, as a real node does in
+        hardware. Kept within [the previous frame's, ``wall_ns``]; ``wall_ns`` itself without
+        timestamps (an injected clock, lockstep)."""
+        t = wall_ns
+        if self.rx_timestamps and msg.timestamp:
+            t = int(msg.timestamp * 1e9) - (time.time_ns() - time.monotonic_ns())
+            if t > wall_ns:
+                t = wall_ns
+            if t < self._last_frame_rx_ns:
+                t = self._last_frame_rx_ns
+        self._last_frame_rx_ns = t
+        return t
 
     def idle(self, wall_ns: int) -> None:
         """Periodic work between frames: real-time advance, timeouts, heartbeats."""
@@ -323,10 +344,11 @@ class EmulatorNode:
         if self.lockstep:  # wake for the silence timeout, then for the silent heartbeats
             until_silent = max(0, self._last_rx_wall_ns + self._wall_timeout_ns - wall_ns)
             return max(until_hb, until_silent) * 1e-9 + 1e-4
-        # real time: poll the command timeout every period, and wake 3/4 of a period after the
+        # real time: poll the command timeout every period, and wake half a period after the
         # last SYNC to integrate the plant up to now (the input is constant until the next SYNC
-        # on-sync), so that answering the next SYNC costs a quarter period of physics, not one
-        until_pre = self._last_sync_wall_ns + (3 * self.period_ns) // 4 - wall_ns
+        # on-sync): answering the next SYNC then costs half a period of physics, and the period
+        # still costs two RK4 sub-steps of 0.5 ms (a 3/4 split would cost three)
+        until_pre = self._last_sync_wall_ns + self.period_ns // 2 - wall_ns
         wait = until_pre if 0 < until_pre < self.period_ns else self.period_ns
         return min(until_hb, wait) * 1e-9
 
@@ -334,7 +356,7 @@ class EmulatorNode:
         """Serve the bus until ``should_stop()`` is true, then send STOPPING heartbeats."""
         clock, bus, handle, idle = self.clock_ns, self.bus, self.handle, self.idle
         self.send_heartbeats(NodeState.INIT, clock() * 1e-9)
-        idle_every_ns = self.period_ns
+        idle_every_ns = 2 * self.period_ns
         next_idle = clock()
         while not should_stop():
             now = clock()
@@ -345,7 +367,8 @@ class EmulatorNode:
                 if self.lockstep and now < self._next_hb_wall_ns:
                     continue  # lock-step hot path: straight back to the bus
                 if not self.lockstep and now < next_idle:
-                    continue  # realtime: the SYNCs advance the plant; idle work once a period
+                    continue  # realtime: the SYNCs advance the plant; idle work when the bus is
+                    # quiet, at the latest every period (a queued SYNC must not be overtaken)
             idle(now)
             next_idle = now + idle_every_ns
         self.send_heartbeats(NodeState.STOPPING, clock() * 1e-9)
