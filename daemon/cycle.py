@@ -231,14 +231,10 @@ class ControlCycle:
         self.outbox: list[tuple[int, bytes]] = []
 
         # -- per-cycle state ------------------------------------------------------------------
-        # which SYNC a sample answers, from its alive counter: a sensor node answers every SYNC
-        # with the next counter value (a dropout uses one up too), so from an anchor (counter c
-        # attributed to SYNC number s) the frame with counter c' answers SYNC s + (c' - c) mod 15.
-        # A frame of an older SYNC that arrives in this cycle's window (the answer to the
-        # previous SYNC, delayed past this one) is then stale, not fresh.
-        self._syncs = 0                              # SYNCs begun
-        self._enc_anchor = [0, -1, 0, 0]             # counter, SYNC number, lag seen, times seen
-        self._pres_anchor = [0, -1, 0, 0]
+        # which SYNC a sample answers: a sensor node's alive counter *is* the counter of the SYNC
+        # it latched the sample at (docs/dbc.md), so the answer to an earlier SYNC that arrives in
+        # this cycle's window (delayed past this SYNC) is stale, not this cycle's sample
+        self._open_sync_counter = -1
         self.stale_frames = 0
         self.cycle_index = -1
         self.cycles = 0
@@ -342,42 +338,15 @@ class ControlCycle:
         self._e2e_errors += ck.lost - lost
         return True
 
-    def _answers_this_sync(self, anchor: list, counter: int) -> bool:
-        """Whether a sample frame with alive ``counter`` answers the SYNC of the open window
-        (see ``_enc_anchor``); moves the anchor. A frame outside the window is late whatever it
-        answers. Re-anchors on a frame that would answer a SYNC not sent yet, when the anchor is
-        15 or more SYNCs old (the counter wrapped), and when three frames in a row lag by the
-        same number of SYNCs (the node missed a SYNC and counts behind from now on)."""
-        sync = self._syncs
-        a_counter, a_sync = anchor[0], anchor[1]
-        if a_sync < 0 or sync - a_sync >= 15:
-            anchor[0], anchor[1], anchor[3] = counter, sync, 0
-            return self._window_open
-        frame_sync = a_sync + (counter - a_counter) % 15
-        if frame_sync >= sync:
-            anchor[0], anchor[1], anchor[3] = counter, sync, 0
-            return self._window_open
-        if not self._window_open:  # late anyway: just keep the anchor recent
-            anchor[0], anchor[1], anchor[3] = counter, frame_sync, 0
-            return False
-        lag = sync - frame_sync
-        anchor[3] = anchor[3] + 1 if lag == anchor[2] else 1
-        anchor[2] = lag
-        if anchor[3] >= 3:  # consistently behind: the node's count moved, follow it
-            anchor[0], anchor[1], anchor[3] = counter, sync, 0
-            return True
-        anchor[0], anchor[1] = counter, frame_sync
-        return False
-
     def _on_encoder(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
         ck = self._ck_enc
         if not self._accept(ck, data, dlc, now_ns):
             return
-        if not self._answers_this_sync(self._enc_anchor, ck.values[self._i_enc_counter]):
-            if self._window_open:
-                self.stale_frames += 1
-            else:
-                self.late_frames += 1
+        if not self._window_open:
+            self.late_frames += 1
+            return
+        if ck.values[self._i_enc_counter] != self._open_sync_counter:
+            self.stale_frames += 1  # the answer to an earlier SYNC
             return
         if self._enc_fresh:
             self.surplus_frames += 1
@@ -392,11 +361,11 @@ class ControlCycle:
         ck = self._ck_pres
         if not self._accept(ck, data, dlc, now_ns):
             return
-        if not self._answers_this_sync(self._pres_anchor, ck.values[self._i_p_counter]):
-            if self._window_open:
-                self.stale_frames += 1
-            else:
-                self.late_frames += 1
+        if not self._window_open:
+            self.late_frames += 1
+            return
+        if ck.values[self._i_p_counter] != self._open_sync_counter:
+            self.stale_frames += 1
             return
         if self._pres_fresh:
             self.surplus_frames += 1
@@ -482,11 +451,11 @@ class ControlCycle:
     def begin_cycle(self, cycle_index: int, now_ns: int) -> bytes:  # noqa: ARG002 (pure: time only recorded)
         """Open cycle ``cycle_index``'s sample window; returns the SYNC payload to send now."""
         self.cycle_index = cycle_index
-        self._syncs += 1
         self._window_open = True
         self._enc_fresh = self._pres_fresh = self._vs_fresh = False
         self._status_due_late = False
         counter = self._sync_counter
+        self._open_sync_counter = counter
         self._status_expected = counter % 5 == 0  # the valve driver answers SYNC 0, 5 and 10
         self._sync_counter = next_counter(counter)
         return self._sync_codec.encode(self._sync_row, counter)

@@ -243,6 +243,8 @@ class EmulatorNode:
             self._send_status(wall_s)
         t_s = self.t_s
         out = self.plant.outputs(self.state)
+        # the sensor nodes' alive counter is the SYNC's: it says which SYNC a sample answers
+        self._enc.counter = self._prs.counter = sync_counter
         enc = self.sensors.sample_encoder(out, t_s)
         if enc is None:
             self._enc.skip()

@@ -624,15 +624,22 @@ def test_a_sample_of_the_previous_sync_delayed_into_this_window_is_stale():
     assert core.law_ran and core.summary()["stale_frames"] == 1
 
 
-def test_a_node_that_counts_one_behind_is_followed_after_three_frames():
-    """A node that missed a SYNC (its counter one behind the daemon's count from then on): three
-    frames in a row with the same lag re-anchor the attribution, so the loop runs on."""
+def test_a_sample_is_this_cycles_only_with_this_syncs_counter():
+    """A sensor node's alive counter is the counter of the SYNC it latched at: a node that missed
+    a SYNC answers the next one with that one's counter (fresh at once, the E2E check sees one
+    gap), while a node whose counter no longer follows the SYNCs is never taken as fresh."""
     core, rig = make_core(), Rig()
     for k in range(30):
         run_cycle(core, rig, k)
     ran = []
-    for k in range(30, 36):  # SYNC 30 never reached the encoder node: no answer, no count
+    for k in range(30, 34):  # SYNC 30 never reached the encoder node: no answer; then on time
+        if k == 30:
+            rig.counters["ENCODER"] = (rig.counters["ENCODER"] + 1) % 15
         run_cycle(core, rig, k, [rig.pressure()] if k == 30 else None)
         ran.append(core.law_ran)
-    assert ran == [False, False, False, True, True, True] and core.stale_frames == 2
-    assert core.supervisor.state == DaemonState.TRACKING
+    assert ran == [False, True, True, True] and core.stale_frames == 0
+    rig.counters["ENCODER"] = (rig.counters["ENCODER"] - 2) % 15  # out of step with the SYNCs
+    for k in range(34, 40):
+        run_cycle(core, rig, k)
+    assert core.stale_frames >= 5 and core.supervisor.state == DaemonState.SAFE
+    assert core.supervisor.fault == FaultCode.ENCODER_TIMEOUT
