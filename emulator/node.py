@@ -310,8 +310,10 @@ class EmulatorNode:
         self._last_frame_rx_ns = t
         return t
 
-    def idle(self, wall_ns: int) -> None:
-        """Periodic work between frames: real-time advance, timeouts, heartbeats."""
+    def idle(self, wall_ns: int, advance: bool = True) -> None:
+        """Periodic work between frames: real-time advance, timeouts, heartbeats. ``advance``
+        False: frames may be queued (a backlog after the node was starved), so the plant must
+        not run past their receive timestamps; only timeouts and heartbeats."""
         wall_s = wall_ns * 1e-9
         if self.lockstep:
             silent = wall_ns - self._last_rx_wall_ns > self._wall_timeout_ns
@@ -321,7 +323,8 @@ class EmulatorNode:
             if not silent:
                 return  # heartbeats come with the SYNCs (before the first: INIT, sent at start)
         else:
-            self.advance_to(wall_ns - self._started_wall_ns)
+            if advance:
+                self.advance_to(wall_ns - self._started_wall_ns)
             self.driver.poll(self.t_ns)
         if wall_ns >= self._next_hb_wall_ns:
             self._next_hb_wall_ns += self._hb_period_ns
@@ -368,9 +371,11 @@ class EmulatorNode:
                 handle(msg, now)
                 if self.lockstep and now < self._next_hb_wall_ns:
                     continue  # lock-step hot path: straight back to the bus
-                if not self.lockstep and now < next_idle:
-                    continue  # realtime: the SYNCs advance the plant; idle work when the bus is
-                    # quiet, at the latest every period (a queued SYNC must not be overtaken)
+                if not self.lockstep:
+                    if now >= next_idle:  # busy bus: timeouts and heartbeats, no plant advance (a
+                        idle(now, advance=False)  # queued SYNC must not be overtaken)
+                        next_idle = now + idle_every_ns
+                    continue
             idle(now)
             next_idle = now + idle_every_ns
         self.send_heartbeats(NodeState.STOPPING, clock() * 1e-9)
