@@ -16,6 +16,7 @@ largest current and how the run ended (TRACKING, or SAFE with the fault).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 
 import can
@@ -38,11 +39,13 @@ def run(delay_ns: int, seconds: float, controller: str, trajectory: str, channel
     data.setdefault("controller", {})["law"] = controller
     data.setdefault("trajectory", {})["name"] = trajectory
     data["realtime"] = {}
-    # the sweep measures the uncompensated law's margin (config/daemon.yaml predicts 0.5 ms)
+    # the sweep measures the uncompensated law's margin with a valve that applies on receipt
+    data.setdefault("loop", {})["actuation"] = "on-receipt"
     data.setdefault("controller", {}).setdefault("params", {})["delay_compensation_s"] = 0.0
     dcfg = from_mapping(DaemonConfig, data)
     ecfg = load_emulator_config(os.path.join(REPO, "config", "emulator.yaml"), interface="virtual",
                                 channel=channel, timing="realtime")
+    ecfg = dataclasses.replace(ecfg, valve_driver=dataclasses.replace(ecfg.valve_driver, apply_mode="on-receipt"))
     core = ControlCycle(dcfg, contract)
     clock = {"ns": 0}
     emu_bus = open_bus(ecfg.bus, can_filters=receive_filters(contract))
