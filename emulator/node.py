@@ -331,8 +331,10 @@ class EmulatorNode:
             if self._next_hb_wall_ns <= wall_ns:  # we were suspended: do not burst
                 self._next_hb_wall_ns = wall_ns + self._hb_period_ns
             self.send_heartbeats(NodeState.RUNNING, wall_s)
-            if not self._synced_since_hb:
-                self._send_status(wall_s)  # no SYNCs: keep the driver state visible
+            if not self._synced_since_hb and not self._first_sync:
+                # SYNCs stopped: keep the driver state visible (a killed daemon). Not before the
+                # first SYNC: such a status could race the daemon's first SYNC into its window
+                self._send_status(wall_s)
             self._synced_since_hb = False
 
     def send_heartbeats(self, state: NodeState, wall_s: float) -> None:

@@ -129,9 +129,10 @@ def test_candump_log_decodes_with_the_dbc_and_every_cyclic_message_has_its_count
     assert fifth == every("VALVE_STATUS")
     assert fifth <= n["VALVE_STATUS"] <= fifth + 8
     # lockstep emulator heartbeats come with every 100th SYNC (heartbeat_period_s / period_s);
-    # the one of the last SYNC may follow the daemon's last frame, hence the range
+    # the one of the last SYNC may follow the daemon's last frame, and one of the wall-clock
+    # heartbeats of the silent bus before the daemon started may race its first SYNC: a range
     for name in ("HB_ENCODER", "HB_PRESSURE_NODE", "HB_VALVE_DRIVER"):
-        assert cycles // 100 - 1 <= n[name] <= cycles // 100, (name, n[name], cycles)
+        assert cycles // 100 - 1 <= n[name] <= cycles // 100 + 1, (name, n[name], cycles)
     # the daemon sends nothing else
     assert set(n) <= {"SYNC", "VALVE_CMD", "ENCODER", "PRESSURE", "VALVE_STATUS", "TELEM_TRACKING", "TELEM_THETA",
                       "TELEM_STATUS", "HB_HYDRARCD", "HB_ENCODER", "HB_PRESSURE_NODE", "HB_VALVE_DRIVER"}
