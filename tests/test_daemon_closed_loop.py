@@ -361,7 +361,10 @@ def test_two_lockstep_runs_send_the_same_frames(tmp_path):
     the wall clock by design, so that a dead daemon stays visible."""
     dcfg = load_daemon_config("config/demo.yaml", Overrides(duration_s=0.6))
     ecfg = load_emulator_config("config/emulator.yaml", timing="lockstep")
-    ecfg = dataclasses.replace(ecfg, scenario=ScenarioConfig(sensor_faults=(SensorFault("pressure", "dropout", 0.2, 0.202),)))
+    ecfg = dataclasses.replace(
+        ecfg, scenario=ScenarioConfig(sensor_faults=(SensorFault("pressure", "dropout", 0.2, 0.202),)),
+        # the only wall-clock path of a lockstep emulator (a silent bus) out of reach of a loaded machine
+        timing=dataclasses.replace(ecfg.timing, lockstep_wall_timeout_s=30.0))
     logs = []
     for i in range(2):
         log = tmp_path / f"run{i}.log"
