@@ -40,16 +40,22 @@ class _Recorder:
         return self.plant.step(state, current_a, force_n, dt_s)
 
 
-@pytest.mark.parametrize("delay_s", [0.0, 4e-4])
-def test_offline_plant_switches_the_current_delay_after_each_sample(monkeypatch, delay_s):
-    made = []
+@pytest.fixture
+def made(monkeypatch):
+    """The plants the simulator makes, each wrapped in a :class:`_Recorder` of its steps."""
+    plants = []
     original = runner.make_plant
 
     def make(kind, params):
-        made.append(_Recorder(original(kind, params)))
-        return made[-1]
+        plants.append(_Recorder(original(kind, params)))
+        return plants[-1]
 
     monkeypatch.setattr(runner, "make_plant", make)
+    return plants
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 4e-4])
+def test_offline_plant_switches_the_current_delay_after_each_sample(made, delay_s):
     r = simulate("fast-sine", "arcd", SimConfig(actuation="on-receipt", delay_s=delay_s), duration_s=0.05)
     calls, u = made[0].calls, r.current_a
     if delay_s == 0.0:  # the plain zero-order hold: one step of T per period with u[k]
@@ -141,15 +147,7 @@ def test_half_a_millisecond_breaks_arcd_and_the_predictor_restores_it(scenario):
     assert fixed["theta_within_bounds"]
 
 
-def test_on_sync_plant_runs_each_period_on_the_previous_command(monkeypatch):
-    made = []
-    original = runner.make_plant
-
-    def make(kind, params):
-        made.append(_Recorder(original(kind, params)))
-        return made[-1]
-
-    monkeypatch.setattr(runner, "make_plant", make)
+def test_on_sync_plant_runs_each_period_on_the_previous_command(made):
     r = simulate("fast-sine", "arcd", SimConfig(actuation="on-sync"), duration_s=0.05)
     u = r.current_a
     prev = np.concatenate(([0.0], u[:-1]))
