@@ -69,8 +69,9 @@ class TimingModel:
 class World:
     """The simulated clock and the bus between the daemon and the emulator node."""
 
-    def __init__(self, model: TimingModel, seed: int) -> None:
+    def __init__(self, model: TimingModel, seed: int, sync_id: int, cmd_id: int) -> None:
         self.model = model
+        self.sync_id, self.cmd_id = sync_id, cmd_id
         self.rng = np.random.default_rng(seed)
         self.now_ns = 0
         self._queue: list[tuple[int, int, can.Message]] = []  # frames on their way to the daemon
@@ -80,7 +81,6 @@ class World:
         self._answer_at_ns = 0
         self._answer_frames = 0
         self.stalls = 0
-        self.stall_at: list[int] = []
 
     # the clocks
     def daemon_clock(self) -> int:
@@ -138,7 +138,6 @@ class World:
     def daemon_recv(self, timeout_s: float | None) -> can.Message | None:
         if self.model.stall_rate and self.rng.random() < self.model.stall_rate / 4:  # ~4 recv calls a cycle
             self.stalls += 1
-            self.stall_at.append(self.now_ns)
             self._advance(self.now_ns + int(self.rng.uniform(1.0, 3.0) * MS))
         limit = self.now_ns + (int(timeout_s * 1e9) if timeout_s is not None else 10 * MS)
         if self._queue and self._queue[0][0] <= limit:
@@ -194,9 +193,7 @@ def run(model: TimingModel, seed: int, seconds: float, trajectory: str, controll
     ecfg = load_emulator_config(os.path.join(REPO, "config", "emulator.yaml"), interface="virtual",
                                 channel="unused", timing="realtime")
     ecfg = dataclasses.replace(ecfg, valve_driver=dataclasses.replace(ecfg.valve_driver, apply_mode=actuation))
-    world = World(model, seed)
-    world.sync_id = contract.message("SYNC").frame_id
-    world.cmd_id = contract.message("VALVE_CMD").frame_id
+    world = World(model, seed, contract.message("SYNC").frame_id, contract.message("VALVE_CMD").frame_id)
     world.node = EmulatorNode(ecfg, SimBus(world, "node"), contract, clock_ns=world.node_clock)
     core = ControlCycle(dcfg, contract)
     core.warm_up()

@@ -546,7 +546,8 @@ class ControlCycle:
         configured ``delay_compensation_s``; None: the nominal one (period, or that delay). The
         due telemetry frames are in :attr:`outbox` afterwards. Never raises: an unexpected error
         trips the supervisor (INTERNAL_ERROR) and the fail-safe command is returned. If the
-        shell does not send the returned command, it calls :meth:`command_withheld`.
+        shell does not send the returned command, it calls :meth:`command_withheld` (or
+        :meth:`hold_command`, whose payload it sends instead).
         """
         self._window_open = False
         self._status_due_late = self._status_expected and not self._vs_fresh
@@ -826,8 +827,7 @@ class ControlCycle:
         command, as the core now records), but it keeps the driver's command timeout fed, so
         that only a daemon that really stopped commanding trips it. Returns the payload."""
         self.command_withheld()
-        sup = self.supervisor
-        return self._encode_command(sup.valve_enable, sup.command_failsafe, self._sent_a)
+        return self.repeat_command()
 
     # ------------------------------------------------------------------ frames out
     def _encode_command(self, enable: int, failsafe: int, current_a: float) -> bytes:

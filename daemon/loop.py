@@ -20,8 +20,9 @@ VALVE_CMD k goes out on the same socket before SYNC k+1, so it cannot arrive aft
 driving command that is not ready ``loop.command_guard_s`` before the next deadline is
 *withheld*, not sent late: a *hold* goes out instead (the current the valve already applies, so
 its command timeout stays fed) and the core knows it (its predictor and spool model use what the
-valve really applies); a command that disables or asks for the fail-safe always goes out. ``on-receipt`` -- the driver applies each command when it
-arrives; the law predicts the configured ``delay_compensation_s``.
+valve really applies); a command that disables or asks for the fail-safe always goes out.
+``on-receipt`` -- the driver applies each command when it arrives; the law predicts the
+configured ``delay_compensation_s``.
 
 ``realtime`` -- cycle ``k`` starts at the absolute deadline ``t0 + k * period`` of
 ``time.monotonic_ns`` (no accumulated drift: a late cycle does not shift the later ones). The
@@ -34,7 +35,8 @@ deadline, then a short busy-wait. A cycle whose VALVE_CMD leaves after the next 
 deadline miss; cycles skipped after an overrun count as misses too (their slots are dropped so
 that the cycle grid stays on wall time), and so does a slot whose SYNC would go out more than
 ``loop.max_start_late_s`` after its deadline (too late for its command to make the next SYNC:
-the loop waits for that one instead of starting a chain of late cycles). A start more than ``loop.watchdog_s`` late is a loop
+the loop waits for that one instead of starting a chain of late cycles). A start more than
+``loop.watchdog_s`` late is a loop
 watchdog miss: the supervisor goes to SAFE (FaultCode WATCHDOG).
 
 systemd: ``READY=1`` once the bus is open and the first complete valid set of samples arrived;
@@ -154,7 +156,6 @@ class LoopTiming:
 
     deadline_misses: int = 0
     skipped_cycles: int = 0
-    withheld_commands: int = 0
     watchdog_misses: int = 0
     max_cycle_ns: int = 0
     max_compute_ns: int = 0
@@ -172,7 +173,6 @@ class LoopTiming:
         return {
             "mode": mode, "period_s": period_s, "cycles": self.cycle.n,
             "deadline_misses": self.deadline_misses, "skipped_cycles": self.skipped_cycles,
-            "withheld_commands": self.withheld_commands,
             "watchdog_misses": self.watchdog_misses,
             "max_cycle_s": self.max_cycle_ns * 1e-9, "max_compute_s": self.max_compute_ns * 1e-9,
             "max_jitter_s": self.max_jitter_ns * 1e-9,
@@ -222,7 +222,8 @@ class DaemonLoop:
 
     def __init__(self, core: ControlCycle, bus: can.BusABC, notifier: Notifier, *, timing: str,
                  sensor_timeout_s: float, sample_window_s: float, spin_s: float, watchdog_s: float,
-                 command_guard_s: float = 5e-5, max_start_late_s: float = 4e-4, clock_ns: Callable[[], int] = time.monotonic_ns, record_timing: bool = False,
+                 command_guard_s: float = 5e-5, max_start_late_s: float = 4e-4,
+                 clock_ns: Callable[[], int] = time.monotonic_ns, record_timing: bool = False,
                  record_capacity: int = 200_000,
                  on_cycle: Callable[[ControlCycle], None] | None = None) -> None:
         if timing not in ("lockstep", "realtime"):
@@ -480,7 +481,6 @@ class DaemonLoop:
                 and t_core > next_deadline - self.command_guard_ns):
             # too late for its SYNC: the valve keeps the previous command; say so (a hold)
             self._send_command(core.hold_command())
-            self.timing.withheld_commands += 1
         else:
             self._send_command(payload)
         t_out = clock()
@@ -534,6 +534,7 @@ class DaemonLoop:
         """:meth:`LoopTiming.report` of this run, plus the send errors."""
         out = self.timing.report(self.timing_mode, self.core.period_s)
         out["send_errors"] = self.send_errors
+        out["withheld_commands"] = self.core.withheld_commands
         return out
 
 
