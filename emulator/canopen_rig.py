@@ -140,8 +140,11 @@ class CanopenRig:
 
     # -- one SYNC -------------------------------------------------------------------------------
 
-    def on_sync(self, sync_counter: int) -> list[tuple[int, bytes]]:
-        """Advance one period (not at the first SYNC), apply the latched RPDO, sample; the frames to send."""
+    def on_sync(self, sync_counter: int) -> list[tuple[int, bytes]]:  # noqa: ARG002 (the bus shell checks it)
+        """Advance one period (not at the first SYNC), apply the latched RPDO, sample; the frames to send.
+
+        ``sync_counter`` is the SYNC's counter, already checked by the caller (``PdoChecker``).
+        """
         if self._first_sync:
             self._first_sync = False
         else:
@@ -162,7 +165,9 @@ class CanopenRig:
         self.valve.emcy_queue.clear()
         out = self.plant.outputs(self.state)
         t_s = self.t_s
-        if sync_counter % self.valve_status_every == 0:
+        # transmission type n: every n-th SYNC received (the device counts SYNCs; with n dividing
+        # the counter overflow, 240, that is also every counter value divisible by n)
+        if self.cycles % self.valve_status_every == 0:
             spool = self.sensors.sample_spool(out, t_s)
             if spool is not None:
                 row = [0.0] * len(self._vt.signal_names)
