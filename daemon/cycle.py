@@ -59,6 +59,7 @@ from hydrarc.dbc.contract import (
     Contract, ControllerId, DaemonState, FaultCode, NodeState, OperatorCommand, TrajectoryId, ValveState,
 )
 from hydrarc.dbc.e2e import FrameChecker, next_counter
+from hydrarc.dbc.pdo import PdoChecker
 
 __all__ = ["ControlCycle", "TRAJECTORY_IDS", "CONTROLLER_IDS", "FINAL_WINDOW_S", "P2P_LIMIT_MARGIN_M"]
 
@@ -106,7 +107,7 @@ class ControlCycle:
         A complete valid set of samples has arrived (READY=1).
     cycles, tracking_cycles, deadline_misses, late_frames, surplus_frames, ignored_frames,
     foreign_frames, status_after_compute : int
-    supervisor, controller, checkers (frame ID -> FrameChecker)
+    supervisor, controller, checkers (frame ID -> FrameChecker, or PdoChecker in the CANopen profile)
 
     Snapshot of the last :meth:`compute` (plain attributes, overwritten every cycle; for traces
     and benchmarks, read between cycles):
@@ -129,67 +130,8 @@ class ControlCycle:
         self.contract = contract
         self.period_s = cfg.loop.period_s
         self.period_ns = int(round(self.period_s * 1e9))
-        jump = cfg.sensors.max_counter_jump
 
-        # -- codecs and signal positions (start-up only) --------------------------------------
-        sync = contract.message("SYNC")
-        cmd = contract.message("VALVE_CMD")
-        enc = contract.message("ENCODER")
-        pres = contract.message("PRESSURE")
-        vs = contract.message("VALVE_STATUS")
-        op = contract.message("OPERATOR_CMD")
-        # A pressure limit at or above what the transducer frame can carry could never trip.
-        p_full_scale = min(sig.maximum for sig in pres.signals
-                           if sig.name in ("PRESSURE_P1", "PRESSURE_P2", "PRESSURE_PS"))
-        if not cfg.supervisor.pressure_max_pa < p_full_scale:
-            raise ValueError(f"supervisor.pressure_max_pa: must be < the PRESSURE frame's full scale "
-                             f"{p_full_scale:g} Pa, got {cfg.supervisor.pressure_max_pa:g}")
-        self._sync_codec, self._cmd_codec = sync, cmd
-        self.sync_frame_id = sync.frame_id
-        self.valve_cmd_frame_id = cmd.frame_id
-        self._sync_row = [0] * len(sync.signal_names)
-        self._sync_counter = 0
-        self._cmd_row = [0.0] * len(cmd.signal_names)
-        self._cmd_counter = 0
-        self._i_cmd_enable = cmd.index("VALVE_CMD_Enable")
-        self._i_cmd_failsafe = cmd.index("VALVE_CMD_FailSafe")
-        self._i_cmd_current = cmd.index("VALVE_CMD_Current")
-        self._i_enc_counter = enc.index("ENCODER_Counter")
-        self._i_p_counter = pres.index("PRESSURE_Counter")
-        self._i_enc_pos = enc.index("ENCODER_Position")
-        self._i_enc_vel = enc.index("ENCODER_Velocity")
-        self._i_enc_vvalid = enc.index("ENCODER_VelocityValid")
-        self._i_enc_fault = enc.index("ENCODER_Fault")
-        self._i_p1 = pres.index("PRESSURE_P1")
-        self._i_p2 = pres.index("PRESSURE_P2")
-        self._i_ps = pres.index("PRESSURE_PS")
-        self._i_p_fault = pres.index("PRESSURE_Fault")
-        self._i_vs_state = vs.index("VALVE_STATUS_State")
-        self._i_vs_spool = vs.index("VALVE_STATUS_Spool")
-        self._i_op_cmd = op.index("OPERATOR_CMD_Command")
-        self._i_op_traj = op.index("OPERATOR_CMD_Trajectory")
-        self._i_op_target = op.index("OPERATOR_CMD_Target")
-
-        # -- receivers: one checker per message, dispatched by frame ID -----------------------
-        self._ck_enc = FrameChecker(enc, jump)
-        self._ck_pres = FrameChecker(pres, jump)
-        self._ck_vs = FrameChecker(vs, jump)
-        self._ck_op = FrameChecker(op, check_sequence=False)
-        self.checkers: dict[int, FrameChecker] = {
-            enc.frame_id: self._ck_enc, pres.frame_id: self._ck_pres, vs.frame_id: self._ck_vs,
-            op.frame_id: self._ck_op}
-        self._dispatch = {enc.frame_id: self._on_encoder, pres.frame_id: self._on_pressure,
-                          vs.frame_id: self._on_valve_status, op.frame_id: self._on_operator}
-        self.node_states: dict[str, int] = {}
-        for name in ("HB_ENCODER", "HB_PRESSURE_NODE", "HB_VALVE_DRIVER"):
-            codec = contract.message(name)
-            ck = FrameChecker(codec, jump)
-            self.checkers[codec.frame_id] = ck
-            self._dispatch[codec.frame_id] = self._make_heartbeat_handler(ck, codec.index(f"{name}_NodeState"))
-        own = {sync.frame_id, cmd.frame_id}
-        for name in ("TELEM_TRACKING", "TELEM_THETA", "TELEM_STATUS", "HB_HYDRARCD"):
-            own.add(contract.message(name).frame_id)
-        self._own_ids = frozenset(own)
+        self._init_frames(cfg, contract)
 
         # -- the law, the trajectory, the estimators, the supervisor --------------------------
         self.law = cfg.controller.law
@@ -227,7 +169,8 @@ class ControlCycle:
 
         self.telemetry = TelemetryFrames(contract, (
             every(t.tracking_period_s, "TELEM_TRACKING"), every(t.theta_period_s, "TELEM_THETA"),
-            every(t.status_period_s, "TELEM_STATUS"), every(t.heartbeat_period_s, "HB_HYDRARCD")))
+            every(t.status_period_s, "TELEM_STATUS"), every(t.heartbeat_period_s, "HB_HYDRARCD")),
+            heartbeat_signal=self._HEARTBEAT_SIGNAL)
         self.outbox: list[tuple[int, bytes]] = []
 
         # -- per-cycle state ------------------------------------------------------------------
@@ -309,6 +252,87 @@ class ControlCycle:
         self._final_state: DaemonState | None = None
         self._final_fault: FaultCode | None = None
 
+    # ================================================================== the frame edge
+    # The native contract's frames (hydrarc.dbc). Everything above the edge -- freshness window,
+    # estimators, law, supervisor, telemetry -- is the profile's common core; a device profile
+    # with other frames (hydrarc.daemon.canopen_cycle) overrides the methods of this section only.
+
+    #: HB_HYDRARCD's state signal and the node state it carries per daemon state / on shutdown
+    _HEARTBEAT_SIGNAL = "HB_HYDRARCD_NodeState"
+
+    def _heartbeat_state(self, state: DaemonState) -> int:
+        return _NODE_STATE[state]
+
+    _HEARTBEAT_STOPPING: int = NodeState.STOPPING
+
+    def _make_ghost(self, cfg: DaemonConfig) -> ControlCycle:
+        """A core of this profile for :meth:`warm_up`."""
+        return ControlCycle(cfg, self.contract)
+
+    def _init_frames(self, cfg: DaemonConfig, contract: Contract) -> None:
+        """Codecs, signal positions, receivers (frame ID -> checker, handler), own IDs."""
+        jump = cfg.sensors.max_counter_jump
+        # -- codecs and signal positions (start-up only) --------------------------------------
+        sync = contract.message("SYNC")
+        cmd = contract.message("VALVE_CMD")
+        enc = contract.message("ENCODER")
+        pres = contract.message("PRESSURE")
+        vs = contract.message("VALVE_STATUS")
+        op = contract.message("OPERATOR_CMD")
+        # A pressure limit at or above what the transducer frame can carry could never trip.
+        p_full_scale = min(sig.maximum for sig in pres.signals
+                           if sig.name in ("PRESSURE_P1", "PRESSURE_P2", "PRESSURE_PS"))
+        if not cfg.supervisor.pressure_max_pa < p_full_scale:
+            raise ValueError(f"supervisor.pressure_max_pa: must be < the PRESSURE frame's full scale "
+                             f"{p_full_scale:g} Pa, got {cfg.supervisor.pressure_max_pa:g}")
+        self._sync_codec, self._cmd_codec = sync, cmd
+        self.sync_frame_id = sync.frame_id
+        self.valve_cmd_frame_id = cmd.frame_id
+        self._sync_row = [0] * len(sync.signal_names)
+        self._sync_counter = 0
+        self._cmd_row = [0.0] * len(cmd.signal_names)
+        self._cmd_counter = 0
+        self._i_cmd_enable = cmd.index("VALVE_CMD_Enable")
+        self._i_cmd_failsafe = cmd.index("VALVE_CMD_FailSafe")
+        self._i_cmd_current = cmd.index("VALVE_CMD_Current")
+        self._i_enc_counter = enc.index("ENCODER_Counter")
+        self._i_p_counter = pres.index("PRESSURE_Counter")
+        self._i_enc_pos = enc.index("ENCODER_Position")
+        self._i_enc_vel = enc.index("ENCODER_Velocity")
+        self._i_enc_vvalid = enc.index("ENCODER_VelocityValid")
+        self._i_enc_fault = enc.index("ENCODER_Fault")
+        self._i_p1 = pres.index("PRESSURE_P1")
+        self._i_p2 = pres.index("PRESSURE_P2")
+        self._i_ps = pres.index("PRESSURE_PS")
+        self._i_p_fault = pres.index("PRESSURE_Fault")
+        self._i_vs_state = vs.index("VALVE_STATUS_State")
+        self._i_vs_spool = vs.index("VALVE_STATUS_Spool")
+        self._i_op_cmd = op.index("OPERATOR_CMD_Command")
+        self._i_op_traj = op.index("OPERATOR_CMD_Trajectory")
+        self._i_op_target = op.index("OPERATOR_CMD_Target")
+
+        # -- receivers: one checker per message, dispatched by frame ID -----------------------
+        self._ck_enc = FrameChecker(enc, jump)
+        self._ck_pres = FrameChecker(pres, jump)
+        self._ck_vs = FrameChecker(vs, jump)
+        self._ck_op = FrameChecker(op, check_sequence=False)
+        self.checkers: dict[int, FrameChecker | PdoChecker] = {
+            enc.frame_id: self._ck_enc, pres.frame_id: self._ck_pres, vs.frame_id: self._ck_vs,
+            op.frame_id: self._ck_op}
+        self._dispatch = {enc.frame_id: self._on_encoder, pres.frame_id: self._on_pressure,
+                          vs.frame_id: self._on_valve_status, op.frame_id: self._on_operator}
+        self.node_states: dict[str, int] = {}
+        for name in ("HB_ENCODER", "HB_PRESSURE_NODE", "HB_VALVE_DRIVER"):
+            codec = contract.message(name)
+            ck = FrameChecker(codec, jump)
+            self.checkers[codec.frame_id] = ck
+            self._dispatch[codec.frame_id] = self._make_heartbeat_handler(ck, codec.index(f"{name}_NodeState"))
+        own = {sync.frame_id, cmd.frame_id}
+        for name in ("TELEM_TRACKING", "TELEM_THETA", "TELEM_STATUS", "HB_HYDRARCD"):
+            own.add(contract.message(name).frame_id)
+        self._own_ids = frozenset(own)
+
+
     # ================================================================== frames in
     def tx_frames(self) -> list[tuple[int, int]]:
         """``(frame_id, dlc)`` of every frame this core produces (the shell preallocates them)."""
@@ -330,7 +354,7 @@ class ControlCycle:
         """An error, remote or extended-ID frame (not part of the contract): counted, ignored."""
         self.foreign_frames += 1
 
-    def _accept(self, ck: FrameChecker, data: bytes | bytearray, dlc: int, now_ns: int) -> bool:
+    def _accept(self, ck: FrameChecker | PdoChecker, data: bytes | bytearray, dlc: int, now_ns: int) -> bool:
         lost = ck.lost
         if ck.check(data, dlc, now_ns):
             self._e2e_errors += 1
@@ -348,14 +372,18 @@ class ControlCycle:
         if ck.values[self._i_enc_counter] != self._open_sync_counter:
             self.stale_frames += 1  # the answer to an earlier SYNC
             return
+        v = ck.values
+        self._encoder_sample(v[self._i_enc_pos], v[self._i_enc_vel], v[self._i_enc_vvalid] == 1, v[self._i_enc_fault])
+
+    def _encoder_sample(self, position_m: float, velocity_mps: float, velocity_valid: bool, fault: int) -> None:
+        """The encoder sample of the open window [m], [m/s] (any profile; ``fault`` 1 = faulty)."""
         if self._enc_fresh:
             self.surplus_frames += 1
         self._enc_fresh = True
-        v = ck.values
-        self._position_m = v[self._i_enc_pos]
-        self._velocity_enc_mps = v[self._i_enc_vel]
-        self._velocity_valid = v[self._i_enc_vvalid] == 1
-        self._enc_fault = v[self._i_enc_fault]
+        self._position_m = position_m
+        self._velocity_enc_mps = velocity_mps
+        self._velocity_valid = velocity_valid
+        self._enc_fault = fault
 
     def _on_pressure(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
         ck = self._ck_pres
@@ -367,14 +395,18 @@ class ControlCycle:
         if ck.values[self._i_p_counter] != self._open_sync_counter:
             self.stale_frames += 1
             return
+        v = ck.values
+        self._pressure_sample(v[self._i_p1], v[self._i_p2], v[self._i_ps], v[self._i_p_fault])
+
+    def _pressure_sample(self, p1_pa: float, p2_pa: float, supply_pa: float, fault: int) -> None:
+        """The pressure sample of the open window [Pa] (any profile; ``fault`` 1 = faulty)."""
         if self._pres_fresh:
             self.surplus_frames += 1
         self._pres_fresh = True
-        v = ck.values
-        self._p1_pa = v[self._i_p1]
-        self._p2_pa = v[self._i_p2]
-        self._ps_pa = v[self._i_ps]
-        self._p_fault = v[self._i_p_fault]
+        self._p1_pa = p1_pa
+        self._p2_pa = p2_pa
+        self._ps_pa = supply_pa
+        self._p_fault = fault
 
     def _on_valve_status(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
         ck = self._ck_vs
@@ -383,10 +415,15 @@ class ControlCycle:
             self._status_due_late = False
             return
         v = ck.values
-        self._valve_state = v[self._i_vs_state]
+        self._valve_status_sample(v[self._i_vs_state], v[self._i_vs_spool], ck.lost != lost_before)
+
+    def _valve_status_sample(self, state: int, spool_m: float, gap: bool) -> None:
+        """An accepted valve status (any profile): ``state`` a :class:`ValveState`, the spool
+        sampled at its SYNC [m]; ``gap``: frames of the valve were lost just before this one."""
+        self._valve_state = state
         if not self._window_open:
             self._vs_event = True  # its state counts (age 0) at the next compute
-            if self._status_due_late and ck.lost == lost_before:
+            if self._status_due_late and not gap:
                 # realtime: the answer to this cycle's SYNC, after the compute (which did not wait
                 # for it). Its spool was sampled at the SYNC and the estimator still stands at
                 # that sample time, so the correction is applied exactly where it belongs
@@ -396,7 +433,7 @@ class ControlCycle:
                 # spool not sampled at a SYNC), whose spool is not used.
                 self._status_due_late = False
                 self.status_after_compute += 1
-                self._spool_meas_m = v[self._i_vs_spool]
+                self._spool_meas_m = spool_m
                 self.spool_estimator.update(self._t_cycle_s, 0.0, self._spool_meas_m)
                 return
             self._status_due_late = False
@@ -404,7 +441,7 @@ class ControlCycle:
         if self._vs_fresh:
             self.surplus_frames += 1
         self._vs_fresh = True
-        self._spool_meas_m = v[self._i_vs_spool]
+        self._spool_meas_m = spool_m
 
     def _on_operator(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
         ck = self._ck_op
@@ -454,6 +491,10 @@ class ControlCycle:
         self._window_open = True
         self._enc_fresh = self._pres_fresh = self._vs_fresh = False
         self._status_due_late = False
+        return self._next_sync()
+
+    def _next_sync(self) -> bytes:
+        """Edge: the SYNC payload; sets ``_open_sync_counter`` and ``_status_expected``."""
         counter = self._sync_counter
         self._open_sync_counter = counter
         self._status_expected = counter % 5 == 0  # the valve driver answers SYNC 0, 5 and 10
@@ -477,37 +518,19 @@ class ControlCycle:
         import gc
 
         cfg = self.cfg
-        ghost = ControlCycle(dataclasses.replace(
-            cfg, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True)), self.contract)
-        codecs = [self.contract.message(n) for n in ("ENCODER", "PRESSURE", "VALVE_STATUS")]
-        counters = [0, 0, 0]
-        enc, pres, vs = codecs
-        mid_pa = 0.5 * cfg.supervisor.supply_min_pa + 0.5 * cfg.supervisor.pressure_max_pa
-        valve_state = int(ValveState.DISABLED)
+        ghost = self._make_ghost(dataclasses.replace(
+            cfg, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True)))
+        feed, after_compute = self._warm_up_devices(ghost)
         period_ns = self.period_ns
         law = 0
         k = 0
         while law < law_cycles and k < law_cycles + 200:
             now = k * period_ns
             ghost.begin_cycle(k, now)
-            frames = [(enc, {"ENCODER_Position": 0.0, "ENCODER_Velocity": 0.0, "ENCODER_VelocityValid": 1}),
-                      (pres, {"PRESSURE_P1": mid_pa, "PRESSURE_P2": mid_pa, "PRESSURE_PS": mid_pa})]
-            if ghost._status_expected:
-                frames.append((vs, {"VALVE_STATUS_State": valve_state, "VALVE_STATUS_Spool": ghost.spool_m}))
-            for codec, values in frames:
-                i = codecs.index(codec)
-                data = codec.encode_mapping(values, counters[i])
-                counters[i] = next_counter(counters[i])
-                ghost.on_frame(codec.frame_id, data, codec.dlc, now)
+            for frame_id, data, dlc in feed():
+                ghost.on_frame(frame_id, data, dlc, now)
             ghost.compute(k * self.period_s, now)
-            sup = ghost.supervisor
-            # the valve driver: FAILSAFE on FailSafe, ENABLED on Enable (after the low commands)
-            if sup.command_failsafe:
-                valve_state = int(ValveState.FAILSAFE)
-            elif sup.valve_enable:
-                valve_state = int(ValveState.ENABLED)
-            else:
-                valve_state = int(ValveState.DISABLED)
+            after_compute()
             law += 1 if ghost.law_ran else 0
             k += 1
         failure = ghost.internal_error
@@ -518,6 +541,41 @@ class ControlCycle:
             raise ValueError(f"the control law fails on this configuration: {failure}")
         gc.collect()  # the ghost's garbage now, not in the first cycles
         return law
+
+    def _warm_up_devices(self, ghost: ControlCycle):
+        """Edge: the synthetic devices of :meth:`warm_up` -- ``feed()``, the frames answering the
+        ghost's open SYNC (axis at rest, mid pressures), and ``after_compute()``, the valve's
+        reaction to the ghost's command."""
+        cfg = self.cfg
+        codecs = [self.contract.message(n) for n in ("ENCODER", "PRESSURE", "VALVE_STATUS")]
+        counters = [0, 0, 0]
+        enc, pres, vs = codecs
+        mid_pa = 0.5 * cfg.supervisor.supply_min_pa + 0.5 * cfg.supervisor.pressure_max_pa
+        valve_state = [int(ValveState.DISABLED)]
+
+        def feed() -> list[tuple[int, bytes, int]]:
+            frames = [(enc, {"ENCODER_Position": 0.0, "ENCODER_Velocity": 0.0, "ENCODER_VelocityValid": 1}),
+                      (pres, {"PRESSURE_P1": mid_pa, "PRESSURE_P2": mid_pa, "PRESSURE_PS": mid_pa})]
+            if ghost._status_expected:
+                frames.append((vs, {"VALVE_STATUS_State": valve_state[0], "VALVE_STATUS_Spool": ghost.spool_m}))
+            out = []
+            for codec, values in frames:
+                i = codecs.index(codec)
+                out.append((codec.frame_id, codec.encode_mapping(values, counters[i]), codec.dlc))
+                counters[i] = next_counter(counters[i])
+            return out
+
+        def after_compute() -> None:
+            sup = ghost.supervisor
+            # the valve driver: FAILSAFE on FailSafe, ENABLED on Enable (after the low commands)
+            if sup.command_failsafe:
+                valve_state[0] = int(ValveState.FAILSAFE)
+            elif sup.valve_enable:
+                valve_state[0] = int(ValveState.ENABLED)
+            else:
+                valve_state[0] = int(ValveState.DISABLED)
+
+        return feed, after_compute
 
     def loop_watchdog_miss(self) -> None:
         """The shell found this cycle starting later than the loop watchdog allows."""
@@ -858,7 +916,7 @@ class ControlCycle:
                 self._max_cycle_ns * 1e-9)))
             self._max_cycle_ns = 0  # CycleTime: the longest since the previous TELEM_STATUS
         if tm.heartbeat.due(k):
-            out.append((tm.heartbeat.frame_id, tm.encode_heartbeat(_NODE_STATE[sup.state])))
+            out.append((tm.heartbeat.frame_id, tm.encode_heartbeat(self._heartbeat_state(sup.state))))
 
     def begin_shutdown(self) -> None:
         """Stop: :attr:`outbox` holds the fail-safe VALVE_CMD, a last TELEM_STATUS and a
@@ -881,7 +939,7 @@ class ControlCycle:
         self.outbox.append((tm.status.frame_id, tm.encode_status(
             DaemonState.SAFE, self._controller_id, sup.trajectory, sup.fault if safe else FaultCode.SHUTDOWN,
             self.deadline_misses, self._max_cycle_ns * 1e-9)))
-        self.outbox.append((tm.heartbeat.frame_id, tm.encode_heartbeat(NodeState.STOPPING)))
+        self.outbox.append((tm.heartbeat.frame_id, tm.encode_heartbeat(self._HEARTBEAT_STOPPING)))
 
     # ------------------------------------------------------------------ reporting
     @property

@@ -51,7 +51,10 @@ class TelemetryStream:
         return n > 0 and cycle_index % n == self.phase
 
     def encode(self) -> bytes:
-        """The payload of the current :attr:`row` with the next alive counter."""
+        """The payload of the current :attr:`row` with the next alive counter (an unprotected
+        message, the CANopen heartbeat, has none)."""
+        if not self.codec.protected:
+            return self.codec.encode(self.row)
         data = self.codec.encode(self.row, self.counter)
         self.counter = next_counter(self.counter)
         return data
@@ -85,9 +88,12 @@ class TelemetryFrames:
         The loaded DBC.
     every_cycles : (tracking, theta, status, heartbeat)
         Cycles between frames of each stream (0 = off); see :func:`cycles_for_period`.
+    heartbeat_signal : str
+        HB_HYDRARCD's state signal (the native NodeState; the CANopen heartbeat's NMT state).
     """
 
-    def __init__(self, contract: Contract, every_cycles: tuple[int, int, int, int]) -> None:
+    def __init__(self, contract: Contract, every_cycles: tuple[int, int, int, int],
+                 heartbeat_signal: str = "HB_HYDRARCD_NodeState") -> None:
         tr = contract.message("TELEM_TRACKING")
         th = contract.message("TELEM_THETA")
         st = contract.message("TELEM_STATUS")
@@ -103,7 +109,7 @@ class TelemetryFrames:
             state=st.index("TELEM_STATUS_State"), controller=st.index("TELEM_STATUS_Controller"),
             trajectory=st.index("TELEM_STATUS_Trajectory"), fault=st.index("TELEM_STATUS_FaultCode"),
             misses=st.index("TELEM_STATUS_DeadlineMisses"), cycle_time=st.index("TELEM_STATUS_CycleTime"),
-            node_state=hb.index("HB_HYDRARCD_NodeState"))
+            node_state=hb.index(heartbeat_signal))
 
     # Each encoder writes its row and returns the payload; the caller decides when (``due``).
 

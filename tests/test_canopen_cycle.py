@@ -1,0 +1,206 @@
+"""hydrarc.daemon.canopen_cycle: the daemon's core over the CANopen PDOs, in lockstep with the emulated rig.
+
+No bus: each period the core's SYNC goes to :class:`CanopenRig`, the rig's TPDOs to the core, the
+core's RPDO and heartbeat back to the rig -- the exact frame stream of a lockstep run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from hydrarc.canopen_devices import CanopenDevicesConfig
+from hydrarc.daemon.canopen_cycle import CanopenCycle, valve_state_of
+from hydrarc.daemon.config import load_daemon_config
+from hydrarc.daemon.cycle import ControlCycle
+from hydrarc.dbc import Cia408State, DaemonState, FaultCode, NmtState, ValveState, load_canopen_contract
+from hydrarc.emulator.canopen_rig import CanopenRig
+from hydrarc.emulator.config import load_emulator_config
+
+CONTRACT = load_canopen_contract()
+M = CONTRACT.message
+PERIOD_NS = 1_000_000
+
+
+def daemon_cfg():
+    return load_daemon_config("config/demo.yaml")
+
+
+def rig_cfg():
+    return load_emulator_config("config/emulator.yaml", interface="virtual", channel="unused", timing="lockstep")
+
+
+def rated_stroke_of(ecfg) -> float:
+    return ecfg.plant.valve_gain_m_per_a * ecfg.plant.current_max_a
+
+
+class Lockstep:
+    """Core and rig, one period per :meth:`step`; records the frames the core sent."""
+
+    def __init__(self, core: CanopenCycle, rig: CanopenRig) -> None:
+        self.core, self.rig = core, rig
+        self.k = 0
+        self.sent: list[tuple[int, bytes]] = []
+        self.sync_counters: list[int] = []
+        self.drop_rig_frames: set[int] = set()
+
+    def step(self) -> None:
+        core, rig, k = self.core, self.rig, self.k
+        now = k * PERIOD_NS
+        sync = core.begin_cycle(k, now)
+        counter = M("SYNC").decode(sync)[0]
+        self.sync_counters.append(counter)
+        for fid, data in rig.on_sync(counter):
+            if fid not in self.drop_rig_frames:
+                core.on_frame(fid, data, len(data), now)
+        cmd = core.compute(k * core.period_s, now)
+        self.sent.append((core.valve_cmd_frame_id, cmd))
+        rig.on_frame(core.valve_cmd_frame_id, cmd, len(cmd), now)
+        for fid, data in core.outbox:
+            self.sent.append((fid, data))
+            rig.on_frame(fid, data, len(data), now)
+        self.k += 1
+
+    def run(self, n: int) -> None:
+        for _ in range(n):
+            self.step()
+
+
+def make(devices: CanopenDevicesConfig | None = None, cfg=None) -> Lockstep:
+    ecfg = rig_cfg()
+    dev = devices or CanopenDevicesConfig(valve_rated_stroke_m=rated_stroke_of(ecfg))
+    core = CanopenCycle(cfg or daemon_cfg(), CONTRACT, dev)
+    rig = CanopenRig(ecfg, CONTRACT, heartbeat_consumer_ms=dev.valve_heartbeat_consumer_ms,
+                     valve_status_every_n_sync=dev.valve_status_every_n_sync)
+    return Lockstep(core, rig)
+
+
+def test_cia408_states_map_to_the_supervisors_valve_states():
+    assert valve_state_of(Cia408State.ACTIVE) == ValveState.ENABLED
+    assert valve_state_of(Cia408State.HOLD) == valve_state_of(Cia408State.DISABLED) == ValveState.DISABLED
+    assert valve_state_of(Cia408State.INIT) == valve_state_of(Cia408State.NOT_READY) == ValveState.INIT
+    for s in (Cia408State.FAULT_DISABLED, Cia408State.FAULT_HOLD, Cia408State.FAULT_REACTION):
+        assert valve_state_of(s) == ValveState.FAULT
+
+
+def test_sync_counter_runs_one_to_the_overflow_and_the_valve_status_is_expected_on_its_multiples():
+    ls = make(CanopenDevicesConfig(sync_counter_overflow=10, valve_rated_stroke_m=rated_stroke_of(rig_cfg())))
+    ls.run(25)
+    assert ls.sync_counters == [k % 10 + 1 for k in range(25)]
+    assert ls.core.summary()["rejected"] == {}
+
+
+def test_the_sine_over_canopen_tracks_like_the_native_profile():
+    """Paper sine, ARC(d), 3 s: READY, the CiA 408 valve to ACTIVE, TRACKING; max |e1| within
+    1.2x of the native profile's on the same plant (the native run: the in-process virtual bus)."""
+    from hydrarc.daemon.loop import run_with_emulator
+
+    duration_cycles = 3000
+    ls = make()
+    ls.run(duration_cycles)
+    core = ls.core
+    s = core.summary()
+    assert s["state"] == "TRACKING" and s["fault"] == "NONE"
+    assert ls.rig.valve_state == Cia408State.ACTIVE
+    assert s["tracking_cycles"] > duration_cycles - 200
+    assert s["rejected"] == {} and s["late_frames"] == 0 and s["held_cycles"] == 0
+
+    dcfg, ecfg = daemon_cfg(), rig_cfg()
+    native, *_ = run_with_emulator(dcfg, ecfg, max_cycles=duration_cycles)
+    n = native.summary()
+    assert n["state"] == "TRACKING"
+    print(f"max |e1|: canopen {s['max_abs_error_m']:.3e} m, native {n['max_abs_error_m']:.3e} m")
+    assert s["max_abs_error_m"] <= 1.2 * n["max_abs_error_m"]
+    assert s["max_abs_error_m"] < 1e-3     # it tracks (not merely: both bad)
+
+
+def test_the_rpdo_carries_the_control_word_of_the_supervisor_state_and_the_scaled_setpoint():
+    ls = make()
+    core = ls.core
+    rp = M("VALVE_RPDO1")
+    words = []
+    for _ in range(400):
+        ls.step()
+        sup = core.supervisor
+        v = dict(zip(rp.signal_names, rp.decode(ls.sent[-1 - len(core.outbox)][1]), strict=True))
+        words.append((sup.valve_enable, sup.command_failsafe, v["VALVE_RPDO1_Disabled"] | v["VALVE_RPDO1_Hold"] << 1
+                      | v["VALVE_RPDO1_Active"] << 2 | v["VALVE_RPDO1_ResetFault"] << 3,
+                      v["VALVE_RPDO1_SpoolSetpoint"], core.current_a))
+    for enable, failsafe, word, _sp, _i in words:
+        assert word == (0b0111 if enable else 0b0001 if failsafe else 0b0011)
+    assert 0b0011 in {w for _e, _f, w, _s, _i in words}                # READY: HOLD
+    assert words[-1][2] == 0b0111 and core.supervisor.state == DaemonState.TRACKING
+    for _e, _f, _w, sp, i in words[-50:]:
+        assert sp == pytest.approx(core.scaling.percent_from_current_a(i), abs=0.0062)  # one DBC step
+    assert max(abs(i) for *_, i in words[-50:]) > 0.0
+
+
+def test_heartbeat_is_nmt_operational_and_the_shutdown_disables_the_valve():
+    ls = make()
+    ls.run(300)
+    hb = M("HB_HYDRARCD")
+    states = {hb.decode(d)[0] for fid, d in ls.sent if fid == hb.frame_id}
+    assert states == {NmtState.OPERATIONAL}
+    core = ls.core
+    core.begin_shutdown()
+    by_id = dict(core.outbox)
+    rp = M("VALVE_RPDO1")
+    v = dict(zip(rp.signal_names, rp.decode(by_id[rp.frame_id]), strict=True))
+    assert (v["VALVE_RPDO1_Disabled"], v["VALVE_RPDO1_Hold"], v["VALVE_RPDO1_Active"]) == (1, 0, 0)
+    assert v["VALVE_RPDO1_SpoolSetpoint"] == 0.0
+    assert hb.decode(by_id[hb.frame_id])[0] == NmtState.STOPPED
+    ls.rig.on_frame(rp.frame_id, by_id[rp.frame_id], 4, ls.k * PERIOD_NS)
+    ls.rig.on_sync(ls.k % 240 + 1)
+    assert ls.rig.valve_state == Cia408State.DISABLED and ls.rig.plant_input_a == 0.0
+
+
+def test_a_missing_encoder_tpdo_goes_safe_by_the_sensor_timeout():
+    ls = make()
+    ls.run(500)
+    assert ls.core.supervisor.state == DaemonState.TRACKING
+    ls.drop_rig_frames.add(M("ENCODER_TPDO1").frame_id)
+    limit = ls.core.cfg.supervisor.sensor_timeout_cycles
+    cycles_to_safe = 0
+    while not ls.core.in_safe and cycles_to_safe < limit + 3:
+        ls.step()
+        cycles_to_safe += 1
+    assert ls.core.supervisor.fault == FaultCode.ENCODER_TIMEOUT
+    assert cycles_to_safe <= limit + 1
+
+
+def test_a_tpdo_of_the_wrong_length_is_rejected_and_never_used():
+    ls = make()
+    ls.run(10)
+    core = ls.core
+    enc = M("ENCODER_TPDO1")
+    core.begin_cycle(ls.k, ls.k * PERIOD_NS)
+    core.on_frame(enc.frame_id, enc.encode((0.1, 0.0))[:5], 5, ls.k * PERIOD_NS)
+    assert core.rejected_by_message() == {"ENCODER_TPDO1": {"DLC": 1}}
+    assert not core.law_samples_complete
+
+
+def test_warm_up_leaves_the_command_stream_unchanged():
+    a, b = make(), make()
+    assert b.core.warm_up() > 0
+    a.run(600)
+    b.run(600)
+    assert a.sent == b.sent
+
+
+def test_the_native_core_refuses_the_canopen_contract_and_vice_versa():
+    from hydrarc.dbc import load_contract
+
+    with pytest.raises(KeyError):
+        ControlCycle(daemon_cfg(), CONTRACT)
+    with pytest.raises(KeyError):
+        CanopenCycle(daemon_cfg(), load_contract())
+
+
+def test_setpoint_saturates_at_the_rated_stroke():
+    ls = make()
+    core = ls.core
+    payload = core._encode_command(1, 0, 10 * core.cfg.controller.params.current_limit_a)
+    sp = dict(zip(M("VALVE_RPDO1").signal_names, M("VALVE_RPDO1").decode(payload), strict=True))
+    assert sp["VALVE_RPDO1_SpoolSetpoint"] == pytest.approx(100.0)
+    assert dataclasses.is_dataclass(core.devices)
