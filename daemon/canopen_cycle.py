@@ -20,22 +20,35 @@ estimators, law, supervisor and telemetry -- with only its frame edge replaced
 * HB_HYDRARCD (0x701) is the daemon's CANopen heartbeat: NMT state OPERATIONAL while the loop
   runs, STOPPED in the last one on shutdown.
 
-Device heartbeats and EMCY frames are not consumed here yet (the run-time supervision,
-:class:`hydrarc.daemon.canopen_monitor.CanopenMonitor`, is not wired into this core).
+Run-time supervision: the devices' heartbeats and EMCY frames, and the valve's status-word state,
+go to a :class:`hydrarc.daemon.canopen_monitor.CanopenMonitor` (started at the first cycle, i.e.
+after the start-up's NMT start); each new event trips the supervisor with its
+:data:`DEVICE_FAULT_CODES` code before that cycle's update, so the command of the same cycle is
+the fail-safe (control word DISABLED, setpoint 0). The first event is in the summary.
 """
 
 from __future__ import annotations
 
 from hydrarc.canopen_devices import CanopenDevicesConfig, SpoolScaling
+from hydrarc.daemon.canopen_monitor import DEVICES, CanopenMonitor, DeviceFault
 from hydrarc.daemon.cia408_master import ControlWordSequencer
 from hydrarc.daemon.config import DaemonConfig
 from hydrarc.daemon.cycle import ControlCycle
 from hydrarc.dbc import Cia408State, Contract, NmtState, PdoChecker
-from hydrarc.dbc.contract import CIA408_FAULT_STATES, DaemonState, ValveState
+from hydrarc.dbc.contract import CIA408_FAULT_STATES, DaemonState, FaultCode, ValveState
 from hydrarc.dbc.e2e import FrameChecker
 from hydrarc.dbc.pdo import next_sync_counter
 
-__all__ = ["CanopenCycle", "valve_state_of"]
+__all__ = ["CanopenCycle", "valve_state_of", "DEVICE_FAULT_CODES"]
+
+#: the supervisor's fault code for each kind of device fault the monitor reports
+DEVICE_FAULT_CODES: dict[DeviceFault, FaultCode] = {
+    DeviceFault.HEARTBEAT_LOSS: FaultCode.DEVICE_HEARTBEAT_LOSS,
+    DeviceFault.BOOTUP: FaultCode.DEVICE_BOOTUP,
+    DeviceFault.NMT_STATE: FaultCode.DEVICE_NMT_STATE,
+    DeviceFault.EMCY: FaultCode.DEVICE_EMCY,
+    DeviceFault.STATUS_FAULT: FaultCode.DEVICE_STATUS_FAULT,
+}
 
 
 def valve_state_of(cia408_state: int) -> int:
@@ -70,6 +83,9 @@ class CanopenCycle(ControlCycle):
                                     valve_gain_m_per_a=cfg.controller.params.plant.valve_gain_m_per_a)
         self.sequencer = ControlWordSequencer()
         self.valve_cia408_state = int(Cia408State.NOT_READY)  #: state bits of the last valve TPDO1
+        self.monitor = CanopenMonitor(contract, self.devices)
+        self._monitor_started = False
+        self._monitor_events_seen = 0
         super().__init__(cfg, contract)
 
     def _heartbeat_state(self, state: DaemonState) -> int:  # noqa: ARG002 -- the NMT state, whatever the daemon's
@@ -121,10 +137,44 @@ class CanopenCycle(ControlCycle):
         self._dispatch = {enc.frame_id: self._on_encoder_tpdo, pres.frame_id: self._on_pressure_tpdo,
                           vs.frame_id: self._on_valve_tpdo, op.frame_id: self._on_operator}
         self.node_states = {}
+        # device heartbeats and EMCYs: to the monitor (its checkers are listed with the others,
+        # for the shell's receive filter and the summary's rejections)
+        for device in DEVICES:
+            for kind in ("HB", "EMCY"):
+                codec = contract.message(f"{kind}_{device.upper()}")
+                self._dispatch[codec.frame_id] = self._monitored(codec.frame_id)
+                self.checkers[codec.frame_id] = self.monitor.checker(codec.frame_id)
         own = {sync.frame_id, cmd.frame_id}
         for name in ("TELEM_TRACKING", "TELEM_THETA", "TELEM_STATUS", "HB_HYDRARCD"):
             own.add(contract.message(name).frame_id)
         self._own_ids = frozenset(own)
+
+    def _monitored(self, frame_id: int):
+        on_frame = self.monitor.on_frame
+
+        def handler(data: bytes | bytearray, dlc: int, now_ns: int) -> None:
+            on_frame(frame_id, data, dlc, now_ns)
+
+        return handler
+
+    def _edge_supervision(self, now_ns: int) -> None:
+        mon = self.monitor
+        if not self._monitor_started:
+            self._monitor_started = True
+            mon.start(now_ns)
+        mon.check(now_ns)
+        if mon.events != self._monitor_events_seen:
+            self._monitor_events_seen = mon.events
+            assert mon.last is not None
+            self.supervisor.trip(DEVICE_FAULT_CODES[mon.last.kind])
+
+    def summary(self) -> dict:
+        out = super().summary()
+        mon = self.monitor
+        out["device_fault"] = mon.first.text() if mon.first is not None else None
+        out["device_faults"] = {k.name: n for k, n in mon.counts.items() if n}
+        out["rejected_device_frames"] = mon.rejected
+        return out
 
     def _on_encoder_tpdo(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
         ck = self._pk_enc
@@ -155,6 +205,7 @@ class CanopenCycle(ControlCycle):
         v = ck.values
         state = v[self._i_vs_state]
         self.valve_cia408_state = state
+        self.monitor.on_valve_state(state, now_ns)
         # synchronous only (transmission type n): every accepted one is the answer to a SYNC
         self._valve_status_sample(valve_state_of(state), self.scaling.spool_m_from_percent(v[self._i_vs_spool]),
                                   False)

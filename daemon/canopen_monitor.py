@@ -1,8 +1,7 @@
 """Supervision of the CANopen devices at run time: heartbeat, EMCY, boot-up, status word (pure).
 
 :class:`CanopenMonitor` turns what the devices say on the bus into fault events for the
-supervisor (which is to put the daemon in SAFE with a fault code of its own; the wiring into
-:class:`hydrarc.daemon.supervisor.Supervisor` is not built yet, docs/canopen.md):
+supervisor, which puts the daemon in SAFE with a fault code of its own (``FaultCode.DEVICE_*``):
 
 * ``HEARTBEAT_LOSS`` -- no valid heartbeat of a device for ``heartbeat_timeout_factor`` times its
   producer time (monitoring starts at :meth:`CanopenMonitor.start`, after NMT start);
@@ -14,7 +13,9 @@ supervisor (which is to put the daemon in SAFE with a fault code of its own; the
 
 Frames are checked with :class:`hydrarc.dbc.pdo.PdoChecker` (DLC, ranges); a rejected frame is
 counted and is not a sign of life. The first event is latched in :attr:`CanopenMonitor.first`
-with its time; later ones are counted by kind. Pure: ``now_ns`` is an argument.
+with its time, the most recent in :attr:`CanopenMonitor.last`; all are counted by kind. Pure:
+``now_ns`` is an argument. :class:`hydrarc.daemon.canopen_cycle.CanopenCycle` trips the supervisor
+on every new event (:data:`hydrarc.daemon.canopen_cycle.DEVICE_FAULT_CODES`).
 """
 
 from __future__ import annotations
@@ -73,10 +74,17 @@ class CanopenMonitor:
             self._emcy[emcy.frame_id] = (device, PdoChecker(emcy))
         self.last_heartbeat_ns: dict[str, int | None] = dict.fromkeys(DEVICES)
         self.first: MonitorEvent | None = None
+        self.last: MonitorEvent | None = None   #: the most recent event
+        self.events = 0                         #: all events so far (a change means a new one)
         self.counts: dict[DeviceFault, int] = dict.fromkeys(DeviceFault, 0)
         self.rejected = 0
         self._lost: set[str] = set()   # devices whose heartbeat loss is reported (once per loss)
         self._valve_fault = False
+
+    def checker(self, frame_id: int) -> PdoChecker:
+        """The checker of a monitored heartbeat or EMCY frame."""
+        entry = self._hb.get(frame_id) or self._emcy[frame_id]
+        return entry[1]
 
     def start(self, now_ns: int) -> None:
         """Begin heartbeat monitoring (after NMT start): every device counts as seen at ``now_ns``."""
@@ -85,8 +93,10 @@ class CanopenMonitor:
 
     def _event(self, device: str, kind: DeviceFault, detail: int, now_ns: int) -> None:
         self.counts[kind] += 1
+        self.events += 1
+        self.last = MonitorEvent(device, kind, detail, now_ns)
         if self.first is None:
-            self.first = MonitorEvent(device, kind, detail, now_ns)
+            self.first = self.last
 
     def on_frame(self, frame_id: int, data: bytes | bytearray, dlc: int, now_ns: int) -> bool:
         """A received frame; True when it was a heartbeat or EMCY of a device (consumed)."""

@@ -265,6 +265,10 @@ class ControlCycle:
 
     _HEARTBEAT_STOPPING: int = NodeState.STOPPING
 
+    def _edge_supervision(self, now_ns: int) -> None:
+        """Edge: faults of the devices' own protocol, tripped into the supervisor before its
+        update (the native contract has none beyond the frame checks)."""
+
     def _make_ghost(self, cfg: DaemonConfig) -> ControlCycle:
         """A core of this profile for :meth:`warm_up`."""
         return ControlCycle(cfg, self.contract)
@@ -744,6 +748,7 @@ class ControlCycle:
         inp.output_current_a = u_a
         inp.watchdog_missed = self._watchdog_missed
         self._watchdog_missed = False
+        self._edge_supervision(now_ns)
         sup.update(now_ns, inp)
         self.state_changed = sup.state_changed
         if sup.selection_seq != self._seen_seq:

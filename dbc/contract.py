@@ -113,6 +113,12 @@ class FaultCode(IntEnum):
     SENSOR_FAULT = 12          #: a sensor node set its Fault flag
     SHUTDOWN = 13              #: the daemon is stopping (end of --duration, SIGTERM)
     INTERNAL_ERROR = 14        #: an unexpected error in the daemon
+    # CANopen device profile (docs/canopen.md): the run-time supervision of the devices
+    DEVICE_HEARTBEAT_LOSS = 15  #: a CANopen device's heartbeat stopped
+    DEVICE_BOOTUP = 16          #: a CANopen device sent a boot-up message (restarted, configuration lost)
+    DEVICE_NMT_STATE = 17       #: a CANopen device's heartbeat reports a state other than OPERATIONAL
+    DEVICE_EMCY = 18            #: a CANopen device sent an emergency message
+    DEVICE_STATUS_FAULT = 19    #: the CiA 408 valve's status word reports a fault state
 
 
 class NodeState(IntEnum):

@@ -204,3 +204,131 @@ def test_setpoint_saturates_at_the_rated_stroke():
     sp = dict(zip(M("VALVE_RPDO1").signal_names, M("VALVE_RPDO1").decode(payload), strict=True))
     assert sp["VALVE_RPDO1_SpoolSetpoint"] == pytest.approx(100.0)
     assert dataclasses.is_dataclass(core.devices)
+
+
+# ---------------------------------------------------------------- run-time supervision into SAFE
+
+def tracking(cycles: int = 500) -> Lockstep:
+    ls = make()
+    ls.run(cycles)
+    assert ls.core.supervisor.state == DaemonState.TRACKING
+    return ls
+
+
+def step_until_safe(ls: Lockstep, max_cycles: int) -> int:
+    """Cycles stepped until the core is in SAFE (max_cycles + 1: never)."""
+    n = 0
+    while not ls.core.in_safe and n <= max_cycles:
+        ls.step()
+        n += 1
+    return n
+
+
+def assert_failsafe_command(ls: Lockstep) -> None:
+    rp = M("VALVE_RPDO1")
+    cmd = [d for fid, d in ls.sent if fid == rp.frame_id][-1]
+    v = dict(zip(rp.signal_names, rp.decode(cmd), strict=True))
+    assert (v["VALVE_RPDO1_Disabled"], v["VALVE_RPDO1_Hold"], v["VALVE_RPDO1_Active"]) == (1, 0, 0)
+    assert v["VALVE_RPDO1_SpoolSetpoint"] == 0.0
+
+
+def inject(ls: Lockstep, name: str, values: tuple) -> None:
+    """One frame from a device in the next cycle's window (after its SYNC, before the compute)."""
+    codec = M(name)
+    rig = ls.rig
+    real_on_sync = rig.on_sync
+
+    def on_sync_then(counter):
+        rig.on_sync = real_on_sync
+        return [*real_on_sync(counter), (codec.frame_id, codec.encode(values))]
+
+    rig.on_sync = on_sync_then
+
+
+def test_heartbeat_loss_of_a_device_goes_safe_within_its_timeout():
+    ls = tracking()
+    hb = M("HB_ENCODER").frame_id
+    last_hb_ns = ls.core.monitor.last_heartbeat_ns["encoder"]
+    ls.drop_rig_frames.add(hb)
+    timeout_ns = ls.core.monitor.timeout_ns                      # 2.5 x 100 ms
+    n = step_until_safe(ls, 400)
+    sup = ls.core.supervisor
+    assert sup.fault == FaultCode.DEVICE_HEARTBEAT_LOSS
+    assert sup.fault_ns is not None and last_hb_ns is not None
+    # SAFE in the first cycle past the timeout, counted from the last heartbeat received
+    assert timeout_ns < sup.fault_ns - last_hb_ns <= timeout_ns + PERIOD_NS
+    print(f"heartbeat loss: SAFE {(sup.fault_ns - last_hb_ns) * 1e-6:.0f} ms after the last heartbeat ({n} cycles)")
+    assert_failsafe_command(ls)
+    assert ls.core.summary()["device_fault"].startswith("encoder: HEARTBEAT_LOSS")
+
+
+@pytest.mark.parametrize(("name", "values", "fault"), [
+    ("EMCY_PRESSURE", (0x5000, 1, 0), FaultCode.DEVICE_EMCY),
+    ("HB_VALVE", (int(NmtState.BOOTUP),), FaultCode.DEVICE_BOOTUP),
+    ("HB_ENCODER", (int(NmtState.PRE_OPERATIONAL),), FaultCode.DEVICE_NMT_STATE),
+])
+def test_emcy_bootup_and_a_non_operational_heartbeat_go_safe_in_the_same_cycle(name, values, fault):
+    ls = tracking()
+    inject(ls, name, values)
+    t_frame_ns = ls.k * PERIOD_NS
+    assert step_until_safe(ls, 5) == 1
+    sup = ls.core.supervisor
+    assert sup.fault == fault and sup.fault_ns == t_frame_ns     # time to SAFE: 0 (that cycle's compute)
+    assert_failsafe_command(ls)
+    ls.run(3)                                                    # the valve applies it at the next SYNC
+    assert ls.rig.valve_state == Cia408State.DISABLED and ls.rig.plant_input_a == 0.0
+
+
+def test_an_emcy_error_reset_is_no_fault():
+    ls = tracking()
+    inject(ls, "EMCY_ENCODER", (0, 0, 0))
+    ls.run(20)
+    assert ls.core.supervisor.state == DaemonState.TRACKING
+
+
+def test_a_status_word_fault_goes_safe_with_its_own_code_by_the_next_valve_tpdo():
+    ls = tracking()
+    ls.drop_rig_frames.add(M("EMCY_VALVE").frame_id)            # a valve that sends no EMCY
+    ls.rig.valve.fault(0x5000)
+    n = step_until_safe(ls, 10)
+    assert ls.core.supervisor.fault == FaultCode.DEVICE_STATUS_FAULT
+    assert n <= ls.core.devices.valve_status_every_n_sync        # the TPDO1 comes every 5th SYNC
+    assert_failsafe_command(ls)
+
+
+def test_a_valve_fault_with_its_emcy_goes_safe_at_once():
+    ls = tracking()
+    ls.rig.valve.fault(0x5000)
+    assert step_until_safe(ls, 10) == 1
+    assert ls.core.supervisor.fault == FaultCode.DEVICE_EMCY
+
+
+def test_a_rejected_heartbeat_is_counted_and_is_no_sign_of_life():
+    ls = tracking(150)
+    hb = M("HB_VALVE")
+    ls.drop_rig_frames.add(hb.frame_id)
+    for _ in range(300):
+        ls.core.on_frame(hb.frame_id, b"\x05\x00", 2, ls.k * PERIOD_NS)   # DLC 2: not a heartbeat
+        ls.step()
+        if ls.core.in_safe:
+            break
+    assert ls.core.supervisor.fault == FaultCode.DEVICE_HEARTBEAT_LOSS
+    assert ls.core.rejected_by_message()["HB_VALVE"]["DLC"] > 0
+
+
+def test_the_valve_falls_to_its_fault_reaction_when_the_daemon_dies():
+    """The daemon stops (killed): no SYNC, no RPDO, no heartbeat. The valve's heartbeat consumer
+    (0x1016:01, written at start-up) times out and its fault reaction nulls the spool."""
+    ls = tracking()
+    rig = ls.rig
+    hb_id = M("HB_HYDRARCD").frame_id
+    last_hb_ns = max(k * PERIOD_NS for k in range(ls.k) if (k % ls.core.telemetry.heartbeat.every_cycles)
+                     == ls.core.telemetry.heartbeat.phase)
+    assert any(fid == hb_id for fid, _ in ls.sent)
+    consumer_ns = ls.core.devices.valve_heartbeat_consumer_ms * 1_000_000
+    assert rig.check_heartbeat(last_hb_ns + consumer_ns - PERIOD_NS) == []
+    assert rig.valve_state == Cia408State.ACTIVE
+    emcy = rig.check_heartbeat(last_hb_ns + consumer_ns + PERIOD_NS)
+    assert rig.valve_state in (Cia408State.FAULT_DISABLED, Cia408State.FAULT_REACTION)
+    assert rig.plant_input_a == 0.0
+    assert [fid for fid, _ in emcy] == [M("EMCY_VALVE").frame_id]
