@@ -152,12 +152,21 @@ class CanopenCycle(ControlCycle):
     def _monitored(self, frame_id: int):
         on_frame = self.monitor.on_frame
 
-        def handler(data: bytes | bytearray, dlc: int, now_ns: int) -> None:
-            on_frame(frame_id, data, dlc, now_ns)
+        def handler(data: bytes | bytearray, dlc: int, now_ns: int) -> None:  # noqa: ARG001 -- control time
+            on_frame(frame_id, data, dlc, self._control_ns())
 
         return handler
 
-    def _edge_supervision(self, now_ns: int) -> None:
+    def _control_ns(self) -> int:
+        """The monitor's time base: control time of the open cycle, ``k T`` [ns]. Realtime that is
+        the loop's slot grid (the wall clock since the first SYNC, to a period); lockstep it is
+        the emulated time, so a lockstep run slower or faster than real time judges the device
+        heartbeats on the time the devices live in."""
+        k = self.cycle_index
+        return k * self.period_ns if k > 0 else 0
+
+    def _edge_supervision(self, now_ns: int) -> None:  # noqa: ARG002 -- control time, see _control_ns
+        now_ns = self._control_ns()
         mon = self.monitor
         if not self._monitor_started:
             self._monitor_started = True
@@ -205,7 +214,7 @@ class CanopenCycle(ControlCycle):
         v = ck.values
         state = v[self._i_vs_state]
         self.valve_cia408_state = state
-        self.monitor.on_valve_state(state, now_ns)
+        self.monitor.on_valve_state(state, self._control_ns())
         # synchronous only (transmission type n): every accepted one is the answer to a SYNC
         self._valve_status_sample(valve_state_of(state), self.scaling.spool_m_from_percent(v[self._i_vs_spool]),
                                   False)

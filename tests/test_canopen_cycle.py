@@ -44,10 +44,11 @@ class Lockstep:
         self.sent: list[tuple[int, bytes]] = []
         self.sync_counters: list[int] = []
         self.drop_rig_frames: set[int] = set()
+        self.wall_ns_per_cycle = PERIOD_NS  # the shell's clock per cycle (lockstep: any)
 
     def step(self) -> None:
         core, rig, k = self.core, self.rig, self.k
-        now = k * PERIOD_NS
+        now = k * self.wall_ns_per_cycle
         sync = core.begin_cycle(k, now)
         counter = M("SYNC").decode(sync)[0]
         self.sync_counters.append(counter)
@@ -332,3 +333,12 @@ def test_the_valve_falls_to_its_fault_reaction_when_the_daemon_dies():
     assert rig.valve_state in (Cia408State.FAULT_DISABLED, Cia408State.FAULT_REACTION)
     assert rig.plant_input_a == 0.0
     assert [fid for fid, _ in emcy] == [M("EMCY_VALVE").frame_id]
+
+
+def test_device_heartbeats_are_judged_on_control_time_not_on_the_shells_clock():
+    """Lockstep slower than real time (10 ms of wall clock per 1 ms cycle): no heartbeat loss."""
+    ls = make()
+    ls.wall_ns_per_cycle = 10 * PERIOD_NS
+    ls.run(1000)
+    assert ls.core.supervisor.state == DaemonState.TRACKING
+    assert ls.core.summary()["device_faults"] == {}
