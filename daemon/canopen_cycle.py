@@ -157,6 +157,15 @@ class CanopenCycle(ControlCycle):
 
         return handler
 
+    def begin_shutdown(self) -> None:
+        """As :meth:`ControlCycle.begin_shutdown`, with a last SYNC right after the DISABLED RPDO:
+        a synchronous RPDO takes effect only at the next SYNC (CiA 301), so without it the valve
+        would keep its last ACTIVE setpoint until its heartbeat consumer trips."""
+        super().begin_shutdown()
+        out = self.outbox
+        i = next(n for n, (fid, _) in enumerate(out) if fid == self.valve_cmd_frame_id)
+        out.insert(i + 1, (self.sync_frame_id, self._next_sync()))
+
     def _control_ns(self) -> int:
         """The monitor's time base: control time of the open cycle, ``k T`` [ns]. Realtime that is
         the loop's slot grid (the wall clock since the first SYNC, to a period); lockstep it is

@@ -151,8 +151,13 @@ def test_heartbeat_is_nmt_operational_and_the_shutdown_disables_the_valve():
     assert (v["VALVE_RPDO1_Disabled"], v["VALVE_RPDO1_Hold"], v["VALVE_RPDO1_Active"]) == (1, 0, 0)
     assert v["VALVE_RPDO1_SpoolSetpoint"] == 0.0
     assert hb.decode(by_id[hb.frame_id])[0] == NmtState.STOPPED
-    ls.rig.on_frame(rp.frame_id, by_id[rp.frame_id], 4, ls.k * PERIOD_NS)
-    ls.rig.on_sync(ls.k % 240 + 1)
+    # the RPDO, then a last SYNC (a synchronous RPDO takes effect at the next SYNC)
+    assert [fid for fid, _ in core.outbox][:2] == [rp.frame_id, M("SYNC").frame_id]
+    for fid, data in core.outbox:
+        if fid == M("SYNC").frame_id:
+            ls.rig.on_sync(M("SYNC").decode(data)[0])
+        else:
+            ls.rig.on_frame(fid, data, len(data), ls.k * PERIOD_NS)
     assert ls.rig.valve_state == Cia408State.DISABLED and ls.rig.plant_input_a == 0.0
 
 

@@ -1,0 +1,52 @@
+"""The CANopen profile end to end in one process: SDO start-up, NMT, then the lockstep loop over PDOs.
+
+Daemon (``canopen`` SDO client, then :class:`DaemonLoop` with :class:`CanopenCycle`) and the
+emulated rig (:class:`CanopenEmulatorNode`: slaves from the EDS files, then :class:`CanopenRig`)
+on python-can's ``virtual`` bus. SDO timeouts are generous ceilings (30 s): the slaves answer
+from a thread of this process, which a loaded machine may not schedule for a while.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from hydrarc.canopen_devices import CanopenDevicesConfig, startup_plan
+from hydrarc.daemon.canopen_inprocess import run_canopen_with_emulator
+from hydrarc.daemon.canopen_startup import StartupError
+from hydrarc.daemon.config import load_daemon_config
+from hydrarc.dbc import Cia408State
+from hydrarc.emulator.config import load_emulator_config
+
+ECFG = load_emulator_config("config/emulator.yaml", interface="virtual", channel="unused", timing="lockstep")
+DEVICES = CanopenDevicesConfig(sdo_timeout_s=30.0,
+                               valve_rated_stroke_m=ECFG.plant.valve_gain_m_per_a * ECFG.plant.current_max_a)
+
+
+def test_start_up_then_the_sine_tracks_over_the_pdos():
+    dcfg = load_daemon_config("config/demo.yaml")
+    core, report, node, result = run_canopen_with_emulator(dcfg, ECFG, DEVICES, max_cycles=1500)
+    # every SDO of the plan written and read back, every device OPERATIONAL
+    assert [w for w, _ in report.written] == list(startup_plan(DEVICES))
+    assert all(back == w.value for w, back in report.written)
+    assert report.nmt_states == {"valve": "OPERATIONAL", "encoder": "OPERATIONAL", "pressure": "OPERATIONAL"}
+    # the emulated devices run as configured by SDO (consumer time, TPDO1 type)
+    assert node.rig is not None and node.rig.valve.heartbeat_consumer_ms == DEVICES.valve_heartbeat_consumer_ms
+    assert node.rig.valve_status_every == DEVICES.valve_status_every_n_sync
+    s = core.summary()
+    assert result.reason == "duration" and result.cycles == 1500
+    assert s["state"] == "TRACKING" and s["fault"] == "NONE", s
+    assert s["device_faults"] == {} and s["rejected"] == {}
+    assert s["tracking_cycles"] > 1300 and s["max_abs_error_m"] < 1e-3
+    # shutdown: the DISABLED RPDO and a last SYNC, so that the valve applies it at once
+    assert node.rig.cycles == core.cycles + 1
+    assert node.rig.valve_state == Cia408State.DISABLED and node.rig.plant_input_a == 0.0
+
+
+def test_an_sdo_abort_at_start_up_fails_with_one_line_before_any_sync():
+    dcfg = load_daemon_config("config/demo.yaml")
+    with pytest.raises(StartupError) as info:
+        run_canopen_with_emulator(dcfg, ECFG, DEVICES, max_cycles=10, refuse={"valve": {(0x6043, 0): 0x06090030}})
+    text = str(info.value)
+    assert "\n" not in text
+    assert text.startswith("node 16 (valve): SDO write of 0x6043:00")
+    assert "0x06090030" in text
