@@ -6,7 +6,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint vcan-test vm-deps bench clean
+.PHONY: demo demo-canopen test test-fast lint vcan-test vm-deps bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,6 +16,11 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(PY) -m hydrarc.demo
+
+# The same over the CANopen device profile (docs/canopen.md), in one process; prints the ratio of
+# its max |e1| to the native profile's.
+demo-canopen: $(STAMP)
+	$(PY) -m hydrarc.demo --profile canopen
 
 # The static checks and the whole suite, the SocketCAN/vcan0 tests included (they need the VM
 # packages, see vm-deps).

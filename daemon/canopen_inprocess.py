@@ -21,7 +21,7 @@ from hydrarc.canbus import open_bus
 from hydrarc.canopen_devices import CanopenDevicesConfig, check_against_contract
 from hydrarc.daemon.canopen_cycle import CanopenCycle
 from hydrarc.daemon.canopen_startup import StartupReport, configure_devices
-from hydrarc.daemon.loop import DaemonLoop, RunResult
+from hydrarc.daemon.loop import DaemonLoop, RunResult, _Recorder
 from hydrarc.daemon.service import Notifier
 from hydrarc.dbc import load_canopen_contract
 from hydrarc.emulator.canopen_node import CanopenEmulatorNode
@@ -40,11 +40,13 @@ def _network(channel: str) -> canopen.Network:
 def run_canopen_with_emulator(daemon_cfg, emulator_cfg, devices: CanopenDevicesConfig, *,
                               max_cycles: int | None = None, channel: str | None = None,
                               refuse: Mapping[str, Mapping[tuple[int, int], int]] | None = None,
-                              warm_up: bool = True,
+                              warm_up: bool = True, log_path: str | None = None,
                               ) -> tuple[CanopenCycle, StartupReport, CanopenEmulatorNode, RunResult]:
     """Start-up, then ``max_cycles`` lockstep cycles; returns ``(core, startup report, node, result)``.
 
-    A refused SDO write (``refuse``: fault injection) raises :class:`StartupError` before any
+    ``log_path``: every frame (SDO and NMT included) in ``candump -L`` format, as
+    :func:`hydrarc.daemon.loop.run_with_emulator` records it. A refused SDO write (``refuse``:
+    fault injection) raises :class:`StartupError` before any
     SYNC, with the devices sent back to pre-operational and everything shut down.
     """
     contract = load_canopen_contract()
@@ -56,6 +58,7 @@ def run_canopen_with_emulator(daemon_cfg, emulator_cfg, devices: CanopenDevicesC
     core = CanopenCycle(dcfg, contract, devices)
     if warm_up:
         core.warm_up()
+    recorder = _Recorder(open_bus(dataclasses.replace(dcfg.bus)), log_path) if log_path is not None else None
     slave_net = _network(chan)
     emulator_bus = open_bus(ecfg.bus)
     node = CanopenEmulatorNode(ecfg, emulator_bus, slave_net, contract, devices, refuse)
@@ -90,4 +93,6 @@ def run_canopen_with_emulator(daemon_cfg, emulator_cfg, devices: CanopenDevicesC
             daemon_bus.shutdown()
         emulator_bus.shutdown()
         slave_net.disconnect()
+        if recorder is not None:
+            recorder.stop()
     return core, report, node, result

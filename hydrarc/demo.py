@@ -8,6 +8,12 @@ depend on the machine's speed.
 
 Writes ``runs/demo-<time>/``: ``run.log`` (candump format), ``summary.json`` and the PNG
 figures of ``hydrarc-plot``; prints a short summary and where the files are.
+
+``--profile canopen`` (``make demo-canopen``): the same run over the CANopen device profile
+(docs/canopen.md) -- the emulated CiA 408/406/404 slaves configured by SDO with read-back and
+started by NMT, then the loop over the PDOs of ``dbc/canopen-rig.dbc`` -- in one process on the
+virtual bus (the separate-process emulator does not speak CANopen yet). It also runs the native
+profile on the same plant and prints the ratio of the two max |e1|.
 """
 
 from __future__ import annotations
@@ -96,34 +102,72 @@ def run_in_process(out: Path, duration_s: float) -> dict:
     return summary
 
 
+def run_canopen_in_process(out: Path, duration_s: float) -> dict:
+    """SDO start-up, then the lockstep loop over the CANopen PDOs, in one process (virtual bus)."""
+    from hydrarc.canopen_devices import CanopenDevicesConfig
+    from hydrarc.daemon.canopen_inprocess import run_canopen_with_emulator
+    from hydrarc.daemon.config import Overrides, load_daemon_config
+    from hydrarc.emulator.config import load_emulator_config
+
+    dcfg = load_daemon_config(DEMO_CONFIG, Overrides(interface="virtual", channel="hydrarc-demo-canopen",
+                                                     duration_s=duration_s))
+    ecfg = load_emulator_config(EMULATOR_CONFIG, interface="virtual", channel="hydrarc-demo-canopen",
+                                timing="lockstep")
+    # the emulated valve's rated stroke (0x6311 = 100 %) is its Kv x i_max
+    devices = CanopenDevicesConfig(sdo_timeout_s=30.0,
+                                   valve_rated_stroke_m=ecfg.plant.valve_gain_m_per_a * ecfg.plant.current_max_a)
+    cycles = int(round(duration_s / dcfg.loop.period_s))
+    core, report, _node, _result = run_canopen_with_emulator(dcfg, ecfg, devices, max_cycles=cycles,
+                                                             channel="hydrarc-demo-canopen",
+                                                             log_path=str(out / "run.log"))
+    summary = core.summary()
+    summary["sdo_written_and_read_back"] = len(report.written)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hydrarc.demo", description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=4.5, help="control time to run [s] (default 4.5)")
     parser.add_argument("--out", default=None, help="output folder (default runs/demo-<time>)")
     parser.add_argument("--in-process", action="store_true", help="use the virtual bus even where vcan0 is up")
+    parser.add_argument("--profile", choices=("hydrarc", "canopen"), default="hydrarc",
+                        help="device profile: the native contract (default) or CANopen (in process)")
     args = parser.parse_args(argv)
+    canopen = args.profile == "canopen"
     if not (args.duration > 0.0):
         print("demo: --duration must be a positive number of seconds", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else ROOT / "runs" / time.strftime("demo-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
-    on_vcan = vcan0_is_up() and not args.in_process
+    on_vcan = vcan0_is_up() and not args.in_process and not canopen
     where = "vcan0 (emulator, daemon and candump as separate processes)" if on_vcan else \
-        "python-can virtual bus (no vcan0 here: daemon and emulator in one process)"
-    print(f"demo: ARC(d) tracking the paper's sine 0.05 sin(pi/2 t) for {args.duration:g} s on {where}")
+        "python-can virtual bus (daemon and emulator in one process)"
+    profile = "the CANopen profile (CiA 408 valve, CiA 406 encoder, CiA 404 pressure)" if canopen \
+        else "the native contract"
+    print(f"demo: ARC(d) tracking the paper's sine 0.05 sin(pi/2 t) for {args.duration:g} s over {profile} "
+          f"on {where}")
     t0 = time.monotonic()
     try:
-        summary = run_on_vcan0(out, args.duration) if on_vcan else run_in_process(out, args.duration)
+        if canopen:
+            summary = run_canopen_in_process(out, args.duration)
+        else:
+            summary = run_on_vcan0(out, args.duration) if on_vcan else run_in_process(out, args.duration)
     except (ConfigError, RuntimeError, OSError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
         return 1
     wall_s = time.monotonic() - t0
+    native = None
+    if canopen:
+        (out / "native").mkdir(exist_ok=True)
+        native = run_in_process(out / "native", args.duration)
 
-    from hydrarc.dbc.contract import load_contract
+    from hydrarc.dbc.contract import load_canopen_contract, load_contract
     from hydrarc.tools.candump_log import read_candump_log
     from hydrarc.tools.plot_log import make_figures, save_figures
 
-    contract = load_contract()
+    contract = load_canopen_contract() if canopen else load_contract()
+    dbc_name = "dbc/canopen-rig.dbc" if canopen else "dbc/hydrarc.dbc"
     log = read_candump_log(out / "run.log", contract)
     pngs = save_figures(make_figures(log, contract), out)
 
@@ -140,10 +184,16 @@ def main(argv: list[str] | None = None) -> int:
           "   (true about [2, 0, 1])")
     print(f"  deadline misses        {summary['deadline_misses']}")
     print(f"  max |current|          {summary['max_abs_current_a'] * 1e3:.1f} mA")
+    if canopen:
+        print(f"  start-up               {summary['sdo_written_and_read_back']} SDO writes, each read back; "
+              f"device faults {summary['device_faults'] or 'none'}")
+        if native is not None and native["max_abs_error_m"] and summary["max_abs_error_m"] is not None:
+            ratio = summary["max_abs_error_m"] / native["max_abs_error_m"]
+            print(f"  native profile max |e1| {um(native['max_abs_error_m'])}  (CANopen / native = {ratio:.3f})")
     with open(out / "run.log") as f:
         frames = sum(1 for _ in f)
     print(f"  log                    {out / 'run.log'}  ({frames} frames;"
-          f" decode: python -m cantools decode dbc/hydrarc.dbc < {out / 'run.log'})")
+          f" decode: python -m cantools decode {dbc_name} < {out / 'run.log'})")
     print(f"  summary                {out / 'summary.json'}")
     print(f"  figures                {', '.join(p.name for p in pngs)} in {out}")
     return 0

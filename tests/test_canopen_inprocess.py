@@ -50,3 +50,27 @@ def test_an_sdo_abort_at_start_up_fails_with_one_line_before_any_sync():
     assert "\n" not in text
     assert text.startswith("node 16 (valve): SDO write of 0x6043:00")
     assert "0x06090030" in text
+
+
+def test_demo_canopen_prints_the_summary_and_stays_within_1_2x_of_the_native_profile(tmp_path, capsys):
+    import json
+
+    from hydrarc.dbc import load_canopen_contract
+    from hydrarc.demo import main
+    from hydrarc.tools.candump_log import read_candump_log
+
+    pytest.importorskip("matplotlib")
+    assert main(["--profile", "canopen", "--duration", "1.5", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "over the CANopen profile" in text and "CANopen / native =" in text
+    canopen_s = json.loads((tmp_path / "summary.json").read_text())
+    native_s = json.loads((tmp_path / "native" / "summary.json").read_text())
+    assert canopen_s["state"] == "TRACKING" and native_s["state"] == "TRACKING"
+    assert canopen_s["max_abs_error_m"] <= 1.2 * native_s["max_abs_error_m"]
+    assert canopen_s["sdo_written_and_read_back"] == len(startup_plan(DEVICES))
+    # the log decodes with the CANopen DBC: every SYNC of the run, the valve's RPDO each cycle
+    log = read_candump_log(tmp_path / "run.log", load_canopen_contract())
+    assert (tmp_path / "tracking_error.png").is_file()
+    assert log.frames > 1500 * 4
+    # every frame but the start-up's SDO traffic (0x580 + id, 0x600 + id: not in the DBC) is known
+    assert log.unknown_ids and all(0x580 < fid < 0x600 or 0x600 < fid < 0x680 for fid in log.unknown_ids)
