@@ -11,11 +11,14 @@ Start-up order: command line, config (every key validated), DBC (loaded once), c
 estimators and supervisor (built in the core), the core's warm-up (the whole cycle run on a
 throw-away copy, so the first tracking cycles are not slower) -- all *before* the bus is opened, so a bad
 config or command line prints one line on stderr naming the key and the problem, exits 2 and
-sends nothing. Then: logging (journald-aware), bus, signals, optional real-time settings, the
-loop (:mod:`hydrarc.daemon.loop`).
+sends nothing. Then: logging (journald-aware), signals, with ``devices.profile: canopen`` the
+CANopen start-up (SDO configuration with read-back, NMT start; docs/canopen.md), bus, optional
+real-time settings, the loop (:mod:`hydrarc.daemon.loop`).
 
 Exit status: 0 after ``--duration`` or SIGTERM/SIGINT (the fail-safe command sent first), 2 on a
-bad config / command line / DBC, 1 when the bus cannot be opened or the loop fails.
+bad config / command line / DBC, 1 when the bus cannot be opened, the CANopen start-up fails
+(one line naming node, object and SDO abort code; the devices are left pre-operational, no SYNC
+sent) or the loop fails.
 
 Run as the ``hydrarcd`` program (``argv`` None), the process ends with ``os._exit`` once the
 fail-safe command is sent, the bus is shut down, the summary written and the log flushed: the
@@ -104,8 +107,21 @@ def _main(argv: Sequence[str] | None) -> int:
         cfg = load_daemon_config(args.config, Overrides(
             interface=args.interface, channel=args.channel, controller=args.controller,
             trajectory=args.trajectory, timing=args.timing, duration_s=args.duration))
-        contract = load_contract(resolve_dbc_path(cfg, args.config))
-        core = ControlCycle(cfg, contract)
+        canopen_profile = cfg.devices.profile == "canopen"
+        if canopen_profile:
+            from hydrarc.canopen_devices import check_against_contract
+            from hydrarc.daemon.canopen_cycle import CanopenCycle
+            from hydrarc.dbc.contract import load_canopen_contract
+
+            contract = load_canopen_contract(resolve_dbc_path(cfg, args.config))
+            try:
+                check_against_contract(cfg.devices.canopen, contract)
+            except ConfigError as exc:
+                raise ConfigError(f"{args.config}: {exc}") from None
+            core: ControlCycle = CanopenCycle(cfg, contract, cfg.devices.canopen)
+        else:
+            contract = load_contract(resolve_dbc_path(cfg, args.config))
+            core = ControlCycle(cfg, contract)
         for option, path in (("--summary-json", args.summary_json), ("--timing-json", args.timing_json)):
             if path is not None and not Path(path).parent.is_dir():
                 raise ConfigError(f"{option}: folder does not exist: {Path(path).parent}")
@@ -131,6 +147,10 @@ def _main(argv: Sequence[str] | None) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
+        if canopen_profile:
+            failure = _start_canopen_devices(cfg, log)
+            if failure:
+                return 1
         try:
             bus = open_bus(cfg.bus, can_filters=_receive_filters(core))
         except BusOpenError as exc:
@@ -196,6 +216,32 @@ def _main(argv: Sequence[str] | None) -> int:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+def _start_canopen_devices(cfg, log) -> bool:
+    """The CANopen start-up on its own bus (``canopen`` SDO client, closed afterwards): NMT
+    pre-operational, every SDO written and read back, NMT start, heartbeats OPERATIONAL
+    (:func:`hydrarc.daemon.canopen_startup.configure_devices`). True on failure, logged in one line."""
+    import canopen
+
+    from hydrarc.daemon.canopen_startup import StartupError, configure_devices
+
+    try:
+        bus = open_bus(cfg.bus)
+    except BusOpenError as exc:
+        log.error("%s", exc)
+        return True
+    network = canopen.Network(bus)
+    network.connect()
+    try:
+        report = configure_devices(network, cfg.devices.canopen)
+    except StartupError as exc:
+        log.error("CANopen start-up failed: %s", exc)
+        return True
+    finally:
+        network.disconnect()  # shuts the bus down
+    log.info("CANopen devices configured (%d SDO writes, each read back) and OPERATIONAL", len(report.written))
+    return False
 
 
 def _fmt(v: float | None) -> str:

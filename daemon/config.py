@@ -18,6 +18,9 @@ Sections (every key optional; defaults are the paper's and the DBC's)::
     telemetry:   tracking_period_s, theta_period_s, status_period_s, heartbeat_period_s
                  (null = the DBC's GenMsgCycleTime, 0 = off)
     realtime:    hydrarc.daemon.service.RealtimeConfig (SCHED_FIFO, affinity, mlockall, gc)
+    devices:     profile (hydrarc | canopen), canopen (hydrarc.canopen_devices.CanopenDevicesConfig:
+                 node IDs, heartbeat times, valve modes, SYNC counter overflow, SDO timeout,
+                 rated spool stroke); canopen: the DBC default is dbc/canopen-rig.dbc
     log_level:   debug | info | warning | error
 
 :func:`load_daemon_config` reads the file and applies command-line overrides; any problem is a
@@ -33,6 +36,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from hydrarc.canbus import BusConfig
+from hydrarc.canopen_devices import CanopenDevicesConfig
 from hydrarc.config import ConfigError, from_mapping, load_yaml, resolve_config_file, spec
 from hydrarc.daemon.control import CONTROLLER_NAMES, ControllerParams
 from hydrarc.daemon.estimation import SpoolEstimatorParams, VelocityObserverParams
@@ -42,7 +46,7 @@ from hydrarc.daemon.trajectory import TRAJECTORY_NAMES, TrajectoryParams
 
 __all__ = [
     "DaemonConfig", "LoopConfig", "ControllerSection", "TrajectorySection", "SensorInputConfig",
-    "TelemetryConfig", "load_daemon_config", "resolve_dbc_path", "Overrides", "TIMING_MODES",
+    "TelemetryConfig", "load_daemon_config", "resolve_dbc_path", "Overrides", "TIMING_MODES", "DevicesSection",
 ]
 
 TIMING_MODES = ("realtime", "lockstep")
@@ -149,6 +153,14 @@ class TelemetryConfig:
 
 
 @dataclass(frozen=True)
+class DevicesSection:
+    """``devices:`` -- which devices are on the bus (docs/canopen.md)."""
+
+    profile: Literal["hydrarc", "canopen"] = "hydrarc"  #: hydrarc: the native E2E contract; canopen: CiA 408/406/404
+    canopen: CanopenDevicesConfig = CanopenDevicesConfig()
+
+
+@dataclass(frozen=True)
 class DaemonConfig:
     """The whole of ``config/daemon.yaml``."""
 
@@ -161,9 +173,14 @@ class DaemonConfig:
     supervisor: SupervisorConfig = SupervisorConfig()
     telemetry: TelemetryConfig = TelemetryConfig()
     realtime: RealtimeConfig = RealtimeConfig()
+    devices: DevicesSection = DevicesSection()
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 
     def __post_init__(self) -> None:
+        if self.devices.profile == "canopen" and self.loop.timing != "lockstep":
+            # the realtime loop has not run over the CANopen PDOs yet (docs/canopen.md)
+            raise ValueError(f"devices.profile: canopen runs with loop.timing lockstep only so far, "
+                             f"got {self.loop.timing}")
         period = self.loop.period_s
         d_c = self.controller.params.delay_compensation_s
         if not d_c < period:  # the command of a sample must land before the next sample
