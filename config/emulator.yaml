@@ -61,3 +61,5 @@ scenario:                       # see docs/emulator.md; times are emulator secon
   parameter_changes: []         # e.g. - {at_s: 5.0, mass_kg: 150.0}
   sensor_faults: []             # e.g. - {sensor: encoder, kind: dropout, start_s: 3.0, end_s: 3.02}
   valve_faults: []              # e.g. - {at_s: 9.0, cause: driver_internal}
+  device_faults: []             # CANopen profile: e.g. - {at_s: 2.0, device: encoder, kind: heartbeat_stop}
+  sdo_aborts: []                # CANopen profile: e.g. - {device: valve, index: 0x6043, subindex: 0, abort_code: 0x06090030}

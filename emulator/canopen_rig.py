@@ -203,6 +203,14 @@ class CanopenRig:
         codec = self._emcy[device]
         return codec.frame_id, codec.encode((code, register, 0))
 
+    def reboot_valve(self) -> None:
+        """The valve restarts (scenario ``bootup``): power-on state, no RPDO latched, null spool."""
+        self.valve = Cia408Valve()
+        self._latched = None
+        self._control_word = 0
+        self._setpoint_pct = 0.0
+        self._input_a = self._plant_input_a()
+
     @property
     def valve_state(self) -> Cia408State:
         return self.valve.state

@@ -114,6 +114,31 @@ class ValveFaultInjection:
 
 
 @dataclass(frozen=True)
+class DeviceFaultInjection:
+    """A CANopen device fault at ``at_s`` (CANopen profile only, docs/canopen.md).
+
+    ``heartbeat_stop``: the device sends no more heartbeats; ``emcy``: it sends one emergency
+    message with ``emcy_code``; ``bootup``: it restarts -- a boot-up message, then heartbeats
+    with PRE-OPERATIONAL and no more PDOs (its configuration is lost).
+    """
+
+    at_s: float = spec(ge=0.0, doc="time of the fault [s] (emulator time from the first SYNC)")
+    device: Literal["valve", "encoder", "pressure"] = "valve"
+    kind: Literal["heartbeat_stop", "emcy", "bootup"] = "heartbeat_stop"
+    emcy_code: int = spec(0x5000, ge=1, le=0xFFFF, doc="EMCY error code (kind emcy)")
+
+
+@dataclass(frozen=True)
+class SdoAbortInjection:
+    """A CANopen device refuses every SDO write of one object with ``abort_code`` (start-up)."""
+
+    device: Literal["valve", "encoder", "pressure"] = "valve"
+    index: int = spec(0x6043, ge=0x1000, le=0xFFFF, doc="object index")
+    subindex: int = spec(0, ge=0, le=255, doc="sub-index")
+    abort_code: int = spec(0x06090030, ge=1, le=0xFFFFFFFF, doc="SDO abort code (CiA 301)")
+
+
+@dataclass(frozen=True)
 class ScenarioConfig:
     """``scenario:`` section (all lists may be empty)."""
 
@@ -121,6 +146,16 @@ class ScenarioConfig:
     parameter_changes: tuple[ParameterChange, ...] = ()
     sensor_faults: tuple[SensorFault, ...] = ()
     valve_faults: tuple[ValveFaultInjection, ...] = ()
+    #: CANopen profile only (CanopenEmulatorNode)
+    device_faults: tuple[DeviceFaultInjection, ...] = ()
+    sdo_aborts: tuple[SdoAbortInjection, ...] = ()
+
+    def sdo_refusals(self) -> dict[str, dict[tuple[int, int], int]]:
+        """``device -> {(index, subindex): abort code}`` for :class:`EmulatedSlave`."""
+        out: dict[str, dict[tuple[int, int], int]] = {}
+        for a in self.sdo_aborts:
+            out.setdefault(a.device, {})[(a.index, a.subindex)] = a.abort_code
+        return out
 
 
 class Scenario:

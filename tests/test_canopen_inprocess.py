@@ -74,3 +74,76 @@ def test_demo_canopen_prints_the_summary_and_stays_within_1_2x_of_the_native_pro
     assert log.frames > 1500 * 4
     # every frame but the start-up's SDO traffic (0x580 + id, 0x600 + id: not in the DBC) is known
     assert log.unknown_ids and all(0x580 < fid < 0x600 or 0x600 < fid < 0x680 for fid in log.unknown_ids)
+
+
+# ---------------------------------------------------------------- scenario: device faults
+
+def _with_faults(**scenario):
+    import dataclasses
+
+    from hydrarc.emulator.scenario import ScenarioConfig
+
+    return dataclasses.replace(ECFG, scenario=ScenarioConfig(**scenario))
+
+
+MS = 1_000_000
+
+
+@pytest.mark.parametrize(("device", "kind", "code", "fault"), [
+    ("pressure", "emcy", 0x8110, "DEVICE_EMCY"),
+    ("valve", "bootup", 0, "DEVICE_BOOTUP"),
+])
+def test_scenario_emcy_and_bootup_mid_run_go_safe_in_the_cycle_they_arrive(device, kind, code, fault):
+    from hydrarc.emulator.scenario import DeviceFaultInjection
+
+    ecfg = _with_faults(device_faults=(DeviceFaultInjection(at_s=0.5, device=device, kind=kind,
+                                                            emcy_code=code or 0x5000),))
+    # (a rebooted valve sends no TPDO1: the lockstep loop waits its sensor timeout for it every
+    # 5th cycle, so the run ends soon after the fault)
+    core, _report, node, _result = run_canopen_with_emulator(load_daemon_config("config/demo.yaml"), ecfg,
+                                                             DEVICES, max_cycles=515)
+    s = core.summary()
+    assert s["state"] == "SAFE" and s["fault"] == fault, s
+    first = core.monitor.first
+    assert first is not None and first.device == device and first.at_ns == 500 * MS   # time to SAFE: 0
+    if kind == "bootup":
+        assert node.rig is not None and node.rig.plant_input_a == 0.0
+        assert node.rig.valve_state not in (Cia408State.ACTIVE, Cia408State.HOLD)
+
+
+def test_scenario_heartbeat_stop_goes_safe_one_timeout_after_the_last_heartbeat():
+    from hydrarc.emulator.scenario import DeviceFaultInjection
+
+    ecfg = _with_faults(device_faults=(DeviceFaultInjection(at_s=0.45, device="encoder", kind="heartbeat_stop"),))
+    core, *_ = run_canopen_with_emulator(load_daemon_config("config/demo.yaml"), ecfg, DEVICES, max_cycles=900)
+    assert core.summary()["fault"] == "DEVICE_HEARTBEAT_LOSS"
+    mon = core.monitor
+    last = mon.last_heartbeat_ns["encoder"]
+    assert mon.first is not None and last is not None and last < 450 * MS
+    assert mon.timeout_ns < mon.first.at_ns - last <= mon.timeout_ns + MS
+    print(f"heartbeat stop at 450 ms: last heartbeat {last / MS:.0f} ms, SAFE at {mon.first.at_ns / MS:.0f} ms")
+
+
+def test_scenario_sdo_abort_fails_the_start_with_one_line():
+    from hydrarc.emulator.scenario import SdoAbortInjection
+
+    ecfg = _with_faults(sdo_aborts=(SdoAbortInjection(device="encoder", index=0x1017, subindex=0,
+                                                      abort_code=0x06010002),))
+    with pytest.raises(StartupError) as info:
+        run_canopen_with_emulator(load_daemon_config("config/demo.yaml"), ecfg, DEVICES, max_cycles=10)
+    assert str(info.value).startswith("node 32 (encoder): SDO write of 0x1017:00")
+    assert "abort code 0x06010002" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_scenario_device_fault_keys_parse_and_bad_ones_are_one_line(tmp_path):
+    from hydrarc.config import ConfigError
+
+    path = tmp_path / "emulator.yaml"
+    path.write_text("scenario:\n  device_faults:\n    - {at_s: 3.0, device: pressure, kind: emcy, emcy_code: 0x8110}\n"
+                    "  sdo_aborts:\n    - {device: valve, index: 0x6043, subindex: 0, abort_code: 0x06090030}\n")
+    cfg = load_emulator_config(str(path))
+    assert cfg.scenario.device_faults[0].emcy_code == 0x8110
+    assert cfg.scenario.sdo_refusals() == {"valve": {(0x6043, 0): 0x06090030}}
+    path.write_text("scenario:\n  device_faults:\n    - {at_s: 2.0, device: motor, kind: emcy}\n")
+    with pytest.raises(ConfigError, match=r"scenario.device_faults\[0\].device: must be one of"):
+        load_emulator_config(str(path))
