@@ -35,7 +35,7 @@ from hydrarc.daemon.cia408_master import ControlWordSequencer
 from hydrarc.daemon.config import DaemonConfig
 from hydrarc.daemon.cycle import ControlCycle
 from hydrarc.dbc import Cia408State, Contract, NmtState, PdoChecker
-from hydrarc.dbc.contract import CIA408_FAULT_STATES, DaemonState, FaultCode, ValveState
+from hydrarc.dbc.contract import CIA408_FAULT_STATES, DaemonState, FaultCode, OperatorCommand, ValveState
 from hydrarc.dbc.e2e import FrameChecker
 from hydrarc.dbc.pdo import next_sync_counter
 
@@ -193,6 +193,17 @@ class CanopenCycle(ControlCycle):
         out["device_faults"] = {k.name: n for k, n in mon.counts.items() if n}
         out["rejected_device_frames"] = mon.rejected
         return out
+
+    def _on_operator(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
+        """As the native core; an operator RESET while the valve is in a CiA 408 fault state also
+        makes the control word's fault-reset edge (R, bit 3). The supervisor judges that RESET
+        on its own: it refuses it while the valve still reports the fault, so the operator's
+        next RESET, once the valve reports DISABLED, clears SAFE."""
+        pending = self._pending_cmd
+        super()._on_operator(data, dlc, now_ns)
+        if self._pending_cmd == OperatorCommand.RESET and pending != OperatorCommand.RESET \
+                and self.valve_cia408_state in CIA408_FAULT_STATES:
+            self.sequencer.request_reset()
 
     def _on_encoder_tpdo(self, data: bytes | bytearray, dlc: int, now_ns: int) -> None:
         ck = self._pk_enc

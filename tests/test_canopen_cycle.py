@@ -347,3 +347,33 @@ def test_device_heartbeats_are_judged_on_control_time_not_on_the_shells_clock():
     ls.run(1000)
     assert ls.core.supervisor.state == DaemonState.TRACKING
     assert ls.core.summary()["device_faults"] == {}
+
+
+def _operator(ls: Lockstep, command: int, counter: int) -> None:
+    op = M("OPERATOR_CMD")
+    data = op.encode_mapping({"OPERATOR_CMD_Command": command, "OPERATOR_CMD_Trajectory": 1,
+                              "OPERATOR_CMD_Target": 0.0}, counter)
+    ls.core.on_frame(op.frame_id, data, op.dlc, ls.k * PERIOD_NS)
+
+
+def test_operator_reset_clears_the_valves_fault_by_the_reset_edge_then_safe():
+    from hydrarc.dbc import OperatorCommand
+
+    ls = tracking()
+    ls.rig.valve.fault(0x5000)
+    ls.run(10)
+    assert ls.core.in_safe and ls.rig.valve_state == Cia408State.FAULT_DISABLED
+    ls.run(20)
+    assert ls.rig.valve_state == Cia408State.FAULT_DISABLED     # no reset edge without the operator
+    _operator(ls, OperatorCommand.RESET, 0)
+    ls.run(20)
+    assert ls.rig.valve_state == Cia408State.DISABLED            # the R edge cleared the valve's fault
+    assert ls.core.in_safe                                       # ...and the supervisor refused that RESET
+    _operator(ls, OperatorCommand.RESET, 1)
+    # auto_enable: READY -> TRACKING, the control word walks the valve to ACTIVE again
+    n = 0
+    while not (ls.core.supervisor.state == DaemonState.TRACKING and ls.rig.valve_state == Cia408State.ACTIVE) \
+            and n < 100:
+        ls.step()
+        n += 1
+    assert ls.core.supervisor.state == DaemonState.TRACKING and ls.rig.valve_state == Cia408State.ACTIVE
