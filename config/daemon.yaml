@@ -111,6 +111,7 @@ devices:                        # docs/canopen.md
     valve_control_mode: 2       # 0x6043: spool position, closed loop
     sync_counter_overflow: 240  # SYNC counter 1..240
     sdo_timeout_s: 0.5          # SDO answer timeout at start-up
+    operational_timeout_s: 1.0  # after NMT start: heartbeats OPERATIONAL within this (>= 3 heartbeat periods)
     valve_rated_stroke_m: 0.00324      # spool at 100 % setpoint (0x6311 = 16384)
 
 log_level: info                 # debug | info | warning | error

@@ -96,7 +96,8 @@ def configure_devices(network: canopen.Network, cfg: CanopenDevicesConfig) -> St
         for w in startup_plan(cfg):
             report.written.append((w, _write_and_read_back(nodes[w.device], w)))
         network.nmt.state = "OPERATIONAL"
-        wait_s = max(3.0 * cfg.heartbeat_producer_ms / 1000.0, 1.0)  # at least 1 s: a busy PC is no fault
+        # three heartbeat periods, at least operational_timeout_s (1 s): a busy PC is no fault
+        wait_s = max(3.0 * cfg.heartbeat_producer_ms / 1000.0, cfg.operational_timeout_s)
         for device, node in nodes.items():
             deadline = time.monotonic() + wait_s
             state = None

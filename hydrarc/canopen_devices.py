@@ -56,6 +56,10 @@ class CanopenDevicesConfig:
     valve_control_mode: int = spec(2, ge=-128, le=127, doc="0x6043: 2 = spool position control, closed loop")
     sync_counter_overflow: int = spec(240, ge=2, le=240, doc="the daemon's SYNC counter runs 1 .. this value")
     sdo_timeout_s: float = spec(0.5, gt=0.0, le=10.0, doc="SDO response timeout at start-up [s]")
+    operational_timeout_s: float = spec(
+        1.0, gt=0.0, le=60.0,
+        doc="after NMT start, each device's heartbeat must say OPERATIONAL within this (and at least "
+            "three heartbeat periods) [s]")
     valve_rated_stroke_m: float = spec(
         3.24e-3, gt=0.0, le=0.05,
         doc="spool stroke at 100 % setpoint (0x6311 = 16384) [m]; the emulated valve's: Kv 0.0324 m/A x 0.1 A")

@@ -114,7 +114,7 @@ def run_canopen_in_process(out: Path, duration_s: float) -> dict:
     ecfg = load_emulator_config(EMULATOR_CONFIG, interface="virtual", channel="hydrarc-demo-canopen",
                                 timing="lockstep")
     # the emulated valve's rated stroke (0x6311 = 100 %) is its Kv x i_max
-    devices = CanopenDevicesConfig(sdo_timeout_s=30.0,
+    devices = CanopenDevicesConfig(sdo_timeout_s=30.0, operational_timeout_s=30.0,
                                    valve_rated_stroke_m=ecfg.plant.valve_gain_m_per_a * ecfg.plant.current_max_a)
     cycles = int(round(duration_s / dcfg.loop.period_s))
     core, report, _node, _result = run_canopen_with_emulator(dcfg, ecfg, devices, max_cycles=cycles,

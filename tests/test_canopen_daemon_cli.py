@@ -44,6 +44,7 @@ supervisor:
 devices:
   profile: canopen
   canopen:
+    operational_timeout_s: 30.0
     sdo_timeout_s: 10.0   # the config's ceiling: only a stalled machine misses it
     valve_rated_stroke_m: {RATED_STROKE_M!r}
 {extra_devices}""")

@@ -18,7 +18,7 @@ from hydrarc.dbc import Cia408State
 from hydrarc.emulator.config import load_emulator_config
 
 ECFG = load_emulator_config("config/emulator.yaml", interface="virtual", channel="unused", timing="lockstep")
-DEVICES = CanopenDevicesConfig(sdo_timeout_s=30.0,
+DEVICES = CanopenDevicesConfig(sdo_timeout_s=30.0, operational_timeout_s=30.0,
                                valve_rated_stroke_m=ECFG.plant.valve_gain_m_per_a * ECFG.plant.current_max_a)
 
 

@@ -23,9 +23,10 @@ from hydrarc.daemon.canopen_startup import StartupError, abort_text, configure_d
 from hydrarc.emulator.canopen_slaves import ABORT_NOT_MAPPABLE, ABORT_VALUE_RANGE, EmulatedSlave  # noqa: E402
 
 _channels = itertools.count()
-# a generous SDO timeout: the emulated devices answer from a thread of this process, which a
-# loaded machine may not schedule for a while (a timeout seen once under a parallel full suite)
-CFG = CanopenDevicesConfig(sdo_timeout_s=3.0)
+# generous ceilings (30 s) for the SDO answers and the OPERATIONAL heartbeats: the emulated
+# devices answer from threads of this process, which a loaded machine may not schedule for a
+# while (a 0.5 s SDO timeout was missed twice in 50 runs under load); only a stall fails them
+CFG = CanopenDevicesConfig(sdo_timeout_s=30.0, operational_timeout_s=30.0)
 
 
 def _network(channel: str):
@@ -122,7 +123,8 @@ def test_every_sdo_is_written_read_back_and_the_devices_start(rig):
 
 def test_a_refused_write_fails_the_start_in_one_line_naming_node_object_and_abort_code(rig):
     daemon_net, make = rig
-    cfg = CanopenDevicesConfig(sdo_timeout_s=3.0, valve_control_mode=1)  # the emulated valve has closed loop only
+    # the emulated valve has closed loop only
+    cfg = CanopenDevicesConfig(sdo_timeout_s=30.0, operational_timeout_s=30.0, valve_control_mode=1)
     slaves = make(cfg)
     with pytest.raises(StartupError) as exc:
         configure_devices(daemon_net, cfg)
