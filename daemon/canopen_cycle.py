@@ -77,7 +77,8 @@ class CanopenCycle(ControlCycle):
     _HEARTBEAT_SIGNAL = "HB_HYDRARCD_State"
     _HEARTBEAT_STOPPING = int(NmtState.STOPPED)
 
-    def __init__(self, cfg: DaemonConfig, contract: Contract, devices: CanopenDevicesConfig | None = None) -> None:
+    def __init__(self, cfg: DaemonConfig, contract: Contract, devices: CanopenDevicesConfig | None = None,
+                 operator_key: bytes | None = None, operator_freshness: int = 0) -> None:
         self.devices = devices if devices is not None else CanopenDevicesConfig()
         self.scaling = SpoolScaling(rated_stroke_m=self.devices.valve_rated_stroke_m,
                                     valve_gain_m_per_a=cfg.controller.params.plant.valve_gain_m_per_a)
@@ -86,7 +87,7 @@ class CanopenCycle(ControlCycle):
         self.monitor = CanopenMonitor(contract, self.devices)
         self._monitor_started = False
         self._monitor_events_seen = 0
-        super().__init__(cfg, contract)
+        super().__init__(cfg, contract, operator_key=operator_key, operator_freshness=operator_freshness)
 
     def _heartbeat_state(self, state: DaemonState) -> int:  # noqa: ARG002 -- the NMT state, whatever the daemon's
         return int(NmtState.OPERATIONAL)

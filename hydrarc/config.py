@@ -37,7 +37,19 @@ __all__ = ["ConfigError", "spec", "from_mapping", "load_yaml", "load_config", "r
 
 
 class ConfigError(ValueError):
-    """A configuration problem, worded as one line: ``<where>: <what is wrong>``."""
+    """A configuration problem, worded as one line: ``<where>: <what is wrong>``.
+
+    The message is kept on one line whatever it quotes from the file: control characters (a key
+    or a path with a newline in it) are written as escapes (``\\n``)."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(_one_line(str(message)))
+
+
+def _one_line(text: str) -> str:
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def spec(default: Any = dataclasses.MISSING, *, gt: float | None = None, ge: float | None = None,
@@ -122,7 +134,11 @@ def _convert(tp: Any, value: Any, where: str, meta: typing.Mapping[str, Any]) ->
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond any float (10**400): not a usable number either
+            digits = int(value.bit_length() * math.log10(2)) + 1  # (str() refuses > 4300 digits)
+            raise ConfigError(f"{where}: must be a finite number, got an integer of about {digits} digits") from None
         if not math.isfinite(value):
             raise ConfigError(f"{where}: must be a finite number, got {value!r}")
         _check_range(value, meta, where)
@@ -174,6 +190,9 @@ def load_yaml(path: str | Path) -> Any:
         raise ConfigError(f"{p}: config file not found") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read config file: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:  # binary garbage, or another encoding
+        raise ConfigError(f"{p}: not a UTF-8 text file "
+                          f"(byte 0x{_first_bad_byte(exc):02x} at offset {exc.start})") from None
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -181,6 +200,13 @@ def load_yaml(path: str | Path) -> Any:
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError(f"{p}: invalid YAML{at}: {problem}") from None
+    except ValueError as exc:  # PyYAML's int(): an integer of more than 4300 digits
+        raise ConfigError(f"{p}: invalid YAML: {str(exc).splitlines()[0]}") from None
+
+
+def _first_bad_byte(exc: UnicodeDecodeError) -> int:
+    """The first byte that did not decode."""
+    return exc.object[exc.start]
 
 
 def load_config(cls: type[T], path: str | Path) -> T:

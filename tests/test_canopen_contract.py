@@ -38,6 +38,7 @@ EXPECTED = [
     (0x180 + PRESSURE_ID, "PRESSURE_TPDO1", 6, 1),
     (0x200 + VALVE_ID, "VALVE_RPDO1", 4, 1),
     (0x300, "OPERATOR_CMD", 8, None),
+    (0x301, "OPERATOR_AUTH", 8, None),
     (0x400, "TELEM_TRACKING", 8, 10),
     (0x401, "TELEM_THETA", 8, 50),
     (0x402, "TELEM_STATUS", 8, 50),
@@ -68,7 +69,7 @@ def test_messages_follow_the_predefined_connection_set(contract):
 
 def test_only_the_daemons_own_frames_are_e2e_protected(contract):
     protected = {c.name for c in contract.messages if c.protected}
-    assert protected == {"OPERATOR_CMD", "TELEM_TRACKING", "TELEM_THETA", "TELEM_STATUS"}
+    assert protected == {"OPERATOR_CMD", "OPERATOR_AUTH", "TELEM_TRACKING", "TELEM_THETA", "TELEM_STATUS"}
     for c in contract.messages:
         if not c.protected:
             assert c.crc_index is None and c.counter_index is None
