@@ -16,11 +16,10 @@
 Before the rig exists (devices not OPERATIONAL) a SYNC is ignored, as a CANopen device sends no
 PDO outside OPERATIONAL.
 
-Scenario (``scenario.device_faults``, ``scenario.sdo_aborts`` of the emulator config): from
-``at_s`` of emulator time a device stops its heartbeat, sends an EMCY, or boots up again (a
-boot-up message, then PRE-OPERATIONAL heartbeats and no PDOs; a rebooted valve ignores the RPDO
-and falls to its power-on state, null spool); an SDO abort makes the slave refuse every write of
-one object at start-up.
+Scenario (``scenario.device_faults``, ``scenario.sdo_aborts`` of the emulator config): the device
+faults -- from ``at_s`` of emulator time a device stops its heartbeat, sends an EMCY, or boots up
+again -- are the rig's (:class:`CanopenRig`, pure, so the lockstep campaigns inject them without
+a bus); an SDO abort makes the slave refuse every write of one object at start-up.
 """
 
 from __future__ import annotations
@@ -32,8 +31,6 @@ import canopen
 
 from hydrarc.canopen_devices import CanopenDevicesConfig
 from hydrarc.dbc import ACCEPTED, Contract, PdoChecker
-
-from hydrarc.dbc import NmtState
 
 from .canopen_rig import CanopenRig
 from .canopen_slaves import EmulatedSlave
@@ -81,14 +78,6 @@ class CanopenEmulatorNode:
         self._sync_checker = PdoChecker(sync)
         self._to_rig = {contract.message("VALVE_RPDO1").frame_id, contract.message("HB_HYDRARCD").frame_id}
         self.rig: CanopenRig | None = None
-        m = contract.message
-        self._hb = {d: m(f"HB_{d.upper()}") for d in _DEVICES}
-        self._emcy = {d: m(f"EMCY_{d.upper()}") for d in _DEVICES}
-        self._tpdo_id = {d: m(f"{d.upper()}_TPDO1").frame_id for d in _DEVICES}
-        self._rpdo_id = m("VALVE_RPDO1").frame_id
-        self._pending = sorted(cfg.scenario.device_faults, key=lambda f: f.at_s)
-        self._silent_ids: set[int] = set()        # frames a faulted device no longer sends
-        self._rebooted: set[str] = set()
         self.ignored_syncs = 0
         self.send_errors = 0
 
@@ -124,43 +113,10 @@ class CanopenEmulatorNode:
                     self.ignored_syncs += 1
                     return
                 self.rig = self._build_rig()
-            frames = self.rig.on_sync(self._sync_checker.values[0])
-            frames += self._scenario(self.rig.t_s)
-            for frame_id, payload in frames:
-                if frame_id in self._silent_ids:
-                    continue
-                if frame_id in self._rebooted_hb:
-                    payload = self._hb_by_id[frame_id].encode((int(NmtState.PRE_OPERATIONAL),))
+            for frame_id, payload in self.rig.on_sync(self._sync_checker.values[0]):
                 self._send(frame_id, payload)
         elif fid in self._to_rig and self.rig is not None:
-            if fid == self._rpdo_id and "valve" in self._rebooted:
-                return  # a pre-operational device takes no PDO
             self.rig.on_frame(fid, msg.data, msg.dlc, self.rig.t_ns)
-
-    @property
-    def _rebooted_hb(self) -> set[int]:
-        return {self._hb[d].frame_id for d in self._rebooted}
-
-    @property
-    def _hb_by_id(self) -> dict:
-        return {c.frame_id: c for c in self._hb.values()}
-
-    def _scenario(self, t_s: float) -> list[tuple[int, bytes]]:
-        """The device faults due at ``t_s``: their frames; later frames filtered by ``handle``."""
-        out: list[tuple[int, bytes]] = []
-        while self._pending and self._pending[0].at_s <= t_s:
-            f = self._pending.pop(0)
-            if f.kind == "heartbeat_stop":
-                self._silent_ids.add(self._hb[f.device].frame_id)
-            elif f.kind == "emcy":
-                out.append((self._emcy[f.device].frame_id, self._emcy[f.device].encode((f.emcy_code, 1, 0))))
-            else:  # bootup: the boot-up message now, PRE-OPERATIONAL from here on, no PDOs
-                self._send(self._hb[f.device].frame_id, self._hb[f.device].encode((int(NmtState.BOOTUP),)))
-                self._rebooted.add(f.device)
-                self._silent_ids.add(self._tpdo_id[f.device])
-                if f.device == "valve" and self.rig is not None:
-                    self.rig.reboot_valve()   # power-on state: not ready, null spool
-        return out
 
     def _send(self, frame_id: int, payload: bytes) -> None:
         try:

@@ -14,7 +14,14 @@ Per SYNC (:meth:`CanopenRig.on_sync`, lockstep: one period of plant time per SYN
 3. the samples are latched and the TPDOs returned: the valve's (status word, actual spool) on
    every ``valve_status_every_n_sync``-th SYNC counter value, the encoder's and the pressure
    transducer's on every SYNC; EMCY frames for a valve fault and for a sensor fault flag's rising
-   edge; the devices' heartbeats every ``heartbeat_every_n_sync`` SYNCs.
+   edge; the devices' heartbeats every ``heartbeat_every_n_sync`` SYNCs,
+4. the device faults of the scenario due by then (``scenario.device_faults``): from ``at_s`` a
+   device stops its heartbeat, sends one EMCY, or boots up again -- the boot-up message, then
+   PRE-OPERATIONAL heartbeats and no PDOs (its configuration is lost); a rebooted valve ignores
+   the RPDO and falls to its power-on state, null spool.
+
+With no SYNC coming (the daemon is gone), :meth:`CanopenRig.run_without_sync` runs one period of
+the plant on the input in effect and the valve's own heartbeat-consumer timer.
 
 Spool scaling: 16384 (100 %) is the rated spool stroke ``Kv * i_max`` of the plant's valve model,
 so a setpoint of ``s`` percent drives the plant as the current ``s / 100 * i_max`` would (the
@@ -94,6 +101,12 @@ class CanopenRig:
         self._input_a = 0.0                                 # plant input (equivalent current) in effect
         self._sensor_fault = {"encoder": False, "pressure": False}
         self._changes_applied = 0
+        self._pending_device_faults = sorted(cfg.scenario.device_faults, key=lambda f: f.at_s)
+        self._silent_ids: set[int] = set()              # frames a faulted device no longer sends
+        self._tpdo_ids = {"valve": self._vt.frame_id, "encoder": self._et.frame_id, "pressure": self._pt.frame_id}
+        self._hb_by_device = dict(zip(("valve", "encoder", "pressure"), self._hb, strict=True))
+        self._preoperational_hb: dict[int, bytes] = {}  # heartbeat id -> its PRE-OPERATIONAL payload
+        self.rebooted: set[str] = set()                 #: devices booted up again by the scenario
         self.t_ns = 0
         self._first_sync = True
         self.cycles = 0
@@ -104,6 +117,8 @@ class CanopenRig:
     def on_frame(self, frame_id: int, data: bytes | bytearray, dlc: int, t_ns: int) -> None:
         """A frame from the daemon: the valve RPDO (latched for the next SYNC) or its heartbeat."""
         if frame_id == self.rpdo_frame_id:
+            if "valve" in self.rebooted:
+                return  # a pre-operational device takes no PDO
             ck = self._rpdo_checker
             if ck.check(data, dlc, t_ns) != ACCEPTED:
                 self.rpdo_rejected += 1   # a bad RPDO is dropped; the last good one stays latched
@@ -184,7 +199,39 @@ class CanopenRig:
             out_frames.append((self._pt.frame_id, self._pt.encode((prs.p1_pa, prs.p2_pa, prs.supply_pa))))
         if self.cycles % self.heartbeat_every == 0:
             out_frames += [(hb.frame_id, hb.encode((int(NmtState.OPERATIONAL),))) for hb in self._hb]
+        if self._pending_device_faults or self._silent_ids or self._preoperational_hb:
+            return self._device_faults(out_frames)
         return out_frames
+
+    def _device_faults(self, frames: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
+        """The scenario's device faults due at this SYNC, then what the faulted devices no longer
+        send (or send differently) removed from ``frames``; boot-up messages first."""
+        bootups: list[tuple[int, bytes]] = []
+        pending = self._pending_device_faults
+        t_s = self.t_s
+        while pending and pending[0].at_s <= t_s:
+            f = pending.pop(0)
+            hb = self._hb_by_device[f.device]
+            if f.kind == "heartbeat_stop":
+                self._silent_ids.add(hb.frame_id)
+            elif f.kind == "emcy":
+                frames.append(self._emcy_frame(f.device, f.emcy_code, 1))
+            else:  # bootup: the boot-up message now, PRE-OPERATIONAL from here on, no PDOs
+                bootups.append((hb.frame_id, hb.encode((int(NmtState.BOOTUP),))))
+                self.rebooted.add(f.device)
+                self._silent_ids.add(self._tpdo_ids[f.device])
+                self._preoperational_hb[hb.frame_id] = hb.encode((int(NmtState.PRE_OPERATIONAL),))
+                if f.device == "valve":
+                    self.reboot_valve()   # power-on state: not ready, null spool
+        silent, preop = self._silent_ids, self._preoperational_hb
+        return bootups + [(fid, preop.get(fid, payload)) for fid, payload in frames if fid not in silent]
+
+    def run_without_sync(self) -> list[tuple[int, bytes]]:
+        """One period of emulator time with no SYNC (the daemon is gone): the plant runs on the
+        input in effect (no PDO is sent, no sample taken), the valve's heartbeat-consumer timer
+        runs; the EMCY frames its fault reaction sends."""
+        self._advance(self.t_ns + self.period_ns)
+        return self.check_heartbeat(self.t_ns)
 
     def check_heartbeat(self, t_ns: int) -> list[tuple[int, bytes]]:
         """The valve's own heartbeat-consumer timer when no SYNC comes; the EMCY frames it causes."""

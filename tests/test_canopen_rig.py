@@ -175,3 +175,64 @@ def test_spool_scaling_daemon_to_emulated_valve_round_trip():
         assert rig.scaling.current_a_from_percent(back) == pytest.approx(u, abs=CFG.plant.current_max_a / 16384)
     with pytest.raises(ValueError, match="> 0"):
         SpoolScaling(0.0, 0.03)
+
+
+def _with_device_faults(*faults):
+    from hydrarc.emulator.scenario import ScenarioConfig
+
+    return dataclasses.replace(CFG, scenario=ScenarioConfig(device_faults=faults))
+
+
+def test_scenario_heartbeat_stop_silences_that_devices_heartbeat_only():
+    from hydrarc.emulator.scenario import DeviceFaultInjection
+
+    rig = CanopenRig(_with_device_faults(DeviceFaultInjection(at_s=0.006, device="pressure")), CONTRACT,
+                     heartbeat_every_n_sync=4)
+    frames = run(rig, 12, 0b0111, 0.0)
+    hp, he = M("HB_PRESSURE").frame_id, M("HB_ENCODER").frame_id
+    assert [k + 1 for k, f in enumerate(frames) if hp in f] == [4]          # SYNC 7 is t = 6 ms: silent from there
+    assert [k + 1 for k, f in enumerate(frames) if he in f] == [4, 8, 12]
+    assert all(M("PRESSURE_TPDO1").frame_id in f for f in frames)           # its PDOs go on
+
+
+def test_scenario_emcy_is_sent_once_at_its_instant():
+    from hydrarc.emulator.scenario import DeviceFaultInjection
+
+    rig = CanopenRig(_with_device_faults(DeviceFaultInjection(at_s=0.003, device="encoder", kind="emcy",
+                                                              emcy_code=0x8110)), CONTRACT)
+    frames = run(rig, 8, 0b0111, 0.0)
+    ee = M("EMCY_ENCODER")
+    assert [k + 1 for k, f in enumerate(frames) if ee.frame_id in f] == [4]
+    assert ee.decode(frames[3][ee.frame_id][0]) == (0x8110, 1, 0)
+
+
+def test_scenario_bootup_of_the_valve_boot_up_message_then_preoperational_no_pdo_null_spool():
+    from hydrarc.emulator.scenario import DeviceFaultInjection
+
+    rig = CanopenRig(_with_device_faults(DeviceFaultInjection(at_s=0.005, device="valve", kind="bootup")), CONTRACT,
+                     heartbeat_every_n_sync=4)
+    frames = run(rig, 12, 0b0111, 40.0)
+    hv, vt = M("HB_VALVE"), M("VALVE_TPDO1").frame_id
+    states = [(k + 1, hv.decode(d)[0]) for k, f in enumerate(frames) for d in f.get(hv.frame_id, [])]
+    assert states == [(4, NmtState.OPERATIONAL), (6, NmtState.BOOTUP), (8, NmtState.PRE_OPERATIONAL),
+                      (12, NmtState.PRE_OPERATIONAL)]
+    assert next(iter(frames[5])) == hv.frame_id                 # the boot-up message first
+    assert [k + 1 for k, f in enumerate(frames) if vt in f] == [5]   # no TPDO1 after the reboot
+    # the RPDOs (ACTIVE, 40 %) keep coming: a pre-operational valve takes none, the spool stays null
+    assert rig.valve_state == Cia408State.INIT and rig.plant_input_a == 0.0 and "valve" in rig.rebooted
+
+
+def test_run_without_sync_runs_the_plant_and_the_valves_heartbeat_consumer():
+    rig = CanopenRig(CFG, CONTRACT, heartbeat_consumer_ms=250)
+    hb = M("HB_HYDRARCD")
+    rig.on_sync(1)
+    rig.on_frame(hb.frame_id, hb.encode((int(NmtState.OPERATIONAL),)), 1, rig.t_ns)
+    run(rig, 3, 0b0111, 30.0, first_counter=2)
+    x0, t0 = rig.plant.outputs(rig.state).position_m, rig.t_ns
+    periods = [rig.run_without_sync() for _ in range(260)]
+    assert rig.t_ns == t0 + 260 * MS
+    k_fault = next(k for k, f in enumerate(periods) if f)
+    assert t0 + (k_fault + 1) * MS == 251 * MS                   # the first period over 250 ms after the heartbeat
+    assert periods[k_fault][0][0] == M("EMCY_VALVE").frame_id
+    assert rig.valve_state == Cia408State.FAULT_DISABLED and rig.plant_input_a == 0.0
+    assert rig.plant.outputs(rig.state).position_m > x0          # it moved on the ACTIVE setpoint till then
