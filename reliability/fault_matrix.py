@@ -13,8 +13,17 @@ first at which the emulated valve driver is in FAILSAFE or FAULT. Excursion: the
 ``|x - x_ok|`` of the plant's piston position from ``k0`` until 50 cycles after the valve's
 fail-safe (the whole horizon if it never came), ``x_ok`` being the position of the same run
 without the fault (lockstep is deterministic: one fault-free run of the same seed is the
-reference of all). ``--write``: the table replaces the part of the file between the
+reference of all). ``--write``: the tables replace the part of the file between the
 ``fault-matrix`` markers.
+
+The CANopen rows (:data:`CANOPEN_INJECTIONS`, ``--profile canopen``): the same over the CANopen
+device profile (:class:`hydrarc.tools.lockstep.CanopenLockstepRig`: ``CanopenCycle`` against the
+emulated CiA 408 valve, CiA 406 encoder and CiA 404 pressure transducer, the devices configured
+as ``config/daemon.yaml``'s ``devices.canopen`` says), each CANopen supervision fault. There the
+valve's fail-safe is its CiA 408 device state leaving ACTIVE -- to HOLD, DISABLED, a fault state
+or, rebooted, its power-on state: in every one of them its setpoint is no longer the bus's and
+the emulated spool is null (HOLD: hold setpoint 0x6314 = 0, the centred spool); the state reached
+is in the table.
 """
 
 from __future__ import annotations
@@ -28,23 +37,27 @@ from pathlib import Path
 
 from common import CONTRACT, daemon_config, emulator_config
 
+from hydrarc.dbc import Cia408State, NmtState, load_canopen_contract
 from hydrarc.dbc.contract import DaemonState, ValveState
-from hydrarc.emulator.scenario import ForceProfile, ParameterChange, ScenarioConfig, ValveFaultInjection
+from hydrarc.emulator.scenario import (DeviceFaultInjection, ForceProfile, ParameterChange, ScenarioConfig,
+                                       ValveFaultInjection)
 from hydrarc.emulator.sensors import SensorFault
-from hydrarc.tools.lockstep import Frame, LockstepRig
+from hydrarc.tools.lockstep import CanopenLockstepRig, Frame, LockstepRig
 
 HORIZON = 500          #: cycles after the injection that a run lasts at most
 TAIL = 50              #: cycles after the valve's fail-safe kept for the excursion
 K_MIN, K_MAX = 100, 600
 PERIOD_S = 1e-3
 BEGIN, END = "<!-- fault-matrix:begin -->", "<!-- fault-matrix:end -->"
+CANOPEN_CONTRACT = load_canopen_contract()
 
 
 class Injection:
     """One fault: how it is set up (scenario, before the run) and what it does at ``k0``."""
 
-    def __init__(self, name: str, expect: str, scenario=None, at_k0=None, hook=None, node_hook=None):
-        self.name, self.expect = name, expect
+    def __init__(self, name: str, expect: str, scenario=None, at_k0=None, hook=None, node_hook=None,
+                 profile: str = "hydrarc"):
+        self.name, self.expect, self.profile = name, expect, profile
         self.scenario = scenario      # (t0_s) -> ScenarioConfig
         self.at_k0 = at_k0            # (rig) -> None, called before cycle k0
         self.hook = hook              # () -> to_daemon hook factory (from k0 on)
@@ -173,8 +186,79 @@ INJECTIONS = [
 ]
 
 
-def reference_positions(seed: int, cycles: int) -> list[float]:
-    rig = LockstepRig(daemon_config(), emulator_config(seed=seed), CONTRACT)
+# ---------------------------------------------------------------- the CANopen supervision faults
+
+def _device_fault(device: str, kind: str):
+    return lambda t0: ScenarioConfig(device_faults=(DeviceFaultInjection(at_s=t0, device=device, kind=kind),))
+
+
+def _heartbeat_says(device: str, state: NmtState):
+    """Every heartbeat of ``device`` from now on reports ``state`` (its PDOs go on): a device put
+    out of OPERATIONAL by someone else's NMT command, seen only by what its heartbeat says."""
+    codec = CANOPEN_CONTRACT.message(f"HB_{device.upper()}")
+    payload = codec.encode((int(state),))
+
+    def factory():
+        def hook(frames):
+            return [Frame(f.frame_id, payload, len(payload)) if f.frame_id == codec.frame_id else f for f in frames]
+        return hook
+    return factory
+
+
+def _drop(frame_name: str):
+    fid = CANOPEN_CONTRACT.message(frame_name).frame_id
+
+    def factory():
+        def hook(frames):
+            return [f for f in frames if f.frame_id != fid]
+        return hook
+    return factory
+
+
+CANOPEN_INJECTIONS = [
+    *(Injection(f"CANopen: {d} heartbeat lost", "DEVICE_HEARTBEAT_LOSS", scenario=_device_fault(d, "heartbeat_stop"),
+                profile="canopen") for d in ("valve", "encoder", "pressure")),
+    *(Injection(f"CANopen: {d} boots up mid-run", "DEVICE_BOOTUP", scenario=_device_fault(d, "bootup"),
+                profile="canopen") for d in ("valve", "encoder", "pressure")),
+    *(Injection(f"CANopen: {d} heartbeat says PRE-OPERATIONAL", "DEVICE_NMT_STATE",
+                hook=_heartbeat_says(d, NmtState.PRE_OPERATIONAL), profile="canopen")
+      for d in ("valve", "encoder", "pressure")),
+    *(Injection(f"CANopen: {d} EMCY 0x5000", "DEVICE_EMCY", scenario=_device_fault(d, "emcy"), profile="canopen")
+      for d in ("valve", "encoder", "pressure")),
+    Injection("CANopen: valve internal fault (EMCY + status word)", "DEVICE_EMCY", profile="canopen",
+              scenario=lambda t0: ScenarioConfig(valve_faults=(ValveFaultInjection(at_s=t0),))),
+    Injection("CANopen: valve status-word fault, no EMCY", "DEVICE_STATUS_FAULT", profile="canopen",
+              scenario=lambda t0: ScenarioConfig(valve_faults=(ValveFaultInjection(at_s=t0),)),
+              hook=_drop("EMCY_VALVE")),
+    Injection("CANopen: kill -9 hydrarcd (valve heartbeat consumer)", "(daemon gone)", at_k0=_kill_daemon,
+              profile="canopen"),
+]
+
+ALL_INJECTIONS = INJECTIONS + CANOPEN_INJECTIONS
+
+
+def make_rig(profile: str, ecfg):
+    if profile == "canopen":
+        return CanopenLockstepRig(daemon_config(), ecfg, CANOPEN_CONTRACT)
+    return LockstepRig(daemon_config(), ecfg, CONTRACT)
+
+
+def valve_in_failsafe(profile: str, rig) -> bool:
+    """Native: the driver in FAILSAFE or FAULT; CANopen: the CiA 408 valve no longer ACTIVE."""
+    if profile == "canopen":
+        return rig.node.valve_state != Cia408State.ACTIVE
+    return rig.node.driver.state in (ValveState.FAILSAFE, ValveState.FAULT)
+
+
+def valve_state_name(profile: str, rig) -> str:
+    """The valve's state by name, ``+spool`` when its plant input is not null (CANopen)."""
+    if profile == "canopen":
+        return rig.node.valve_state.name + ("" if rig.node.plant_input_a == 0.0 else " (spool not null!)")
+    return rig.node.driver.state.name
+
+
+def reference_positions(seed: int, cycles: int, profile: str = "hydrarc") -> list[float]:
+    rig = make_rig(profile, emulator_config(seed=seed))
     out = []
     for _ in range(cycles):
         rig.cycle()
@@ -184,13 +268,14 @@ def reference_positions(seed: int, cycles: int) -> list[float]:
 
 def run_one(inj: Injection, k0: int, seed: int, x_ok: list[float]):
     """One injection at cycle ``k0``: (cycles to SAFE or None, cycles to valve fail-safe or None,
-    excursion [m], the fault latched)."""
+    excursion [m], the fault latched, the valve's state at its fail-safe or None)."""
     t0 = k0 * PERIOD_S
     ecfg = emulator_config(inj.scenario(t0) if inj.scenario else None, seed=seed)
-    rig = LockstepRig(daemon_config(), ecfg, CONTRACT)
+    rig = make_rig(inj.profile, ecfg)
     sup, node = rig.core.supervisor, rig.node
     hook = node_hook = None
     to_safe = to_failsafe = None
+    valve_state = None
     off_path = coast = 0.0
     x_closed = 0.0
     for k in range(k0 + HORIZON):
@@ -204,8 +289,9 @@ def run_one(inj: Injection, k0: int, seed: int, x_ok: list[float]):
             continue
         if to_safe is None and rig.daemon_alive and sup.state == DaemonState.SAFE:
             to_safe = k - k0
-        if to_failsafe is None and node.driver.state in (ValveState.FAILSAFE, ValveState.FAULT):
+        if to_failsafe is None and valve_in_failsafe(inj.profile, rig):
             to_failsafe = k - k0
+            valve_state = valve_state_name(inj.profile, rig)
         x = node.state[0]
         if to_failsafe is None or k - k0 == to_failsafe:  # off the fault-free path until the valve closed
             off_path = max(off_path, abs(x - x_ok[k]))
@@ -217,7 +303,7 @@ def run_one(inj: Injection, k0: int, seed: int, x_ok: list[float]):
             break
     fault = sup.fault.name if rig.daemon_alive else "-"
     excursion = None if not rig.emulator_alive else off_path + coast  # a dead emulator: no plant
-    return to_safe, to_failsafe, excursion, fault
+    return to_safe, to_failsafe, excursion, fault, valve_state
 
 
 def quantiles(values):
@@ -245,40 +331,70 @@ def fmt(q, missing: int, n: int) -> str:
     return text + (f" ({n - missing}/{n} runs)" if missing else "")
 
 
+def counted(names: dict[str, int]) -> str:
+    """``A`` when all runs gave A, else ``A 60, B 40``."""
+    return ", ".join(f"{k} {v}" if len(names) > 1 else k for k, v in sorted(names.items()))
+
+
+def run_injection(inj: Injection, runs: int, rng: random.Random, seed: int, x_ok: list[float]) -> tuple:
+    """``runs`` injections at random cycles: the table row (name, fault latched, SAFE, valve
+    fail-safe, largest and p50 excursion, the valve's state reached)."""
+    safe, fs, exc, faults, states = [], [], [], {}, {}
+    for _ in range(runs):
+        k0 = rng.randint(K_MIN, K_MAX)
+        s, f, e, fault, state = run_one(inj, k0, seed, x_ok)
+        safe.append(s)
+        fs.append(f)
+        exc.append(e)
+        faults[fault] = faults.get(fault, 0) + 1
+        state = state or "-"
+        states[state] = states.get(state, 0) + 1
+    return (inj.name, counted(faults), fmt(quantiles(safe), safe.count(None), runs),
+            fmt(quantiles(fs), fs.count(None), runs), *excursions(exc), counted(states))
+
+
+def table(rows: list[tuple], with_state: bool) -> list[str]:
+    head = ["| fault injected | fault latched (runs) | cycles to SAFE p50 / p99 / max | "
+            "cycles to valve fail-safe p50 / p99 / max | largest excursion [mm] | p50 excursion [mm] |"
+            + (" valve state reached (runs) |" if with_state else ""),
+            "|---|---|---|---|---|---|" + ("---|" if with_state else "")]
+    return head + [f"| {' | '.join(r if with_state else r[:-1])} |" for r in rows]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=100, help="injections per fault")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--only", default="", help="substring of the fault names to run")
-    ap.add_argument("--write", type=Path, default=None, help="replace the table in this Markdown file")
+    ap.add_argument("--profile", choices=("all", "hydrarc", "canopen"), default="all",
+                    help="the native profile's faults, the CANopen supervision faults, or both")
+    ap.add_argument("--write", type=Path, default=None, help="replace the tables in this Markdown file")
     args = ap.parse_args(argv)
+    if args.runs < 1:
+        sys.exit(f"--runs: must be >= 1, got {args.runs}")
     rng = random.Random(args.seed)
     wall0 = time.perf_counter()
-    x_ok = reference_positions(args.seed, K_MAX + HORIZON + 1)
-    rows = []
-    for inj in INJECTIONS:
-        if args.only and args.only not in inj.name:
+    tables = []
+    n_rows = 0
+    for profile, injections in (("hydrarc", INJECTIONS), ("canopen", CANOPEN_INJECTIONS)):
+        if args.profile not in ("all", profile):
             continue
-        safe, fs, exc, faults = [], [], [], {}
-        for _ in range(args.runs):
-            k0 = rng.randint(K_MIN, K_MAX)
-            s, f, e, fault = run_one(inj, k0, args.seed, x_ok)
-            safe.append(s)
-            fs.append(f)
-            exc.append(e)
-            faults[fault] = faults.get(fault, 0) + 1
-        n = args.runs
-        row = (inj.name, ", ".join(f"{k} {v}" if len(faults) > 1 else k for k, v in sorted(faults.items())),
-               fmt(quantiles(safe), safe.count(None), n), fmt(quantiles(fs), fs.count(None), n),
-               *excursions(exc))
-        rows.append(row)
-        print(f"fault-matrix: {row[0]}: fault {row[1]}; SAFE {row[2]}; valve {row[3]}; excursion max {row[4]} mm "
-              f"(p50 {row[5]}) [{time.perf_counter() - wall0:.0f} s]", flush=True)
-    table = ["| fault injected | fault latched (runs) | cycles to SAFE p50 / p99 / max | "
-             "cycles to valve fail-safe p50 / p99 / max | largest excursion [mm] | p50 excursion [mm] |",
-             "|---|---|---|---|---|---|"]
-    table += [f"| {' | '.join(r)} |" for r in rows]
-    text = "\n".join(table)
+        selected = [inj for inj in injections if not args.only or args.only in inj.name]
+        if not selected:
+            continue
+        x_ok = reference_positions(args.seed, K_MAX + HORIZON + 1, profile)
+        rows = []
+        for inj in selected:
+            row = run_injection(inj, args.runs, rng, args.seed, x_ok)
+            rows.append(row)
+            print(f"fault-matrix: {row[0]}: fault {row[1]}; SAFE {row[2]}; valve {row[3]} ({row[6]}); "
+                  f"excursion max {row[4]} mm (p50 {row[5]}) [{time.perf_counter() - wall0:.0f} s]", flush=True)
+        n_rows += len(rows)
+        if profile == "canopen":
+            tables.append("CANopen device profile (`CanopenCycle` + the emulated CiA 408/406/404 devices); "
+                          "valve fail-safe = the CiA 408 valve's state leaving ACTIVE:\n")
+        tables.append("\n".join(table(rows, with_state=profile == "canopen")))
+    text = "\n\n".join(tables)
     print(text)
     if args.write is not None:
         doc = args.write.read_text()
@@ -289,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
         stamp = (f"\n_{args.runs} injections per fault, seed {args.seed}, "
                  f"{time.perf_counter() - wall0:.0f} s wall (`make fault-matrix RUNS={args.runs}`)._\n\n")
         args.write.write_text(head + BEGIN + stamp + text + "\n" + END + tail)
-    print(f"fault-matrix: {len(rows)} faults x {args.runs} runs in {time.perf_counter() - wall0:.0f} s")
+    print(f"fault-matrix: {n_rows} faults x {args.runs} runs in {time.perf_counter() - wall0:.0f} s")
     return 0
 
 

@@ -14,6 +14,14 @@ does per cycle ``k`` exactly what the lockstep :class:`~hydrarc.daemon.loop.Daem
 
 with the wall clock of both sides simulated (``k * period``), so a run is a pure function of its
 configs, its seed and its hooks. Nothing here reads a clock or opens a bus.
+
+:class:`CanopenLockstepRig` is the same over the CANopen device profile (docs/canopen.md):
+:class:`~hydrarc.daemon.canopen_cycle.CanopenCycle` against the emulated CiA 408/406/404 devices
+(:class:`~hydrarc.emulator.canopen_rig.CanopenRig`), as the lockstep ``DaemonLoop`` runs it
+against :class:`~hydrarc.emulator.canopen_node.CanopenEmulatorNode` once the devices are
+OPERATIONAL (the SDO start-up is left out: it is not a per-cycle path). Per cycle the same steps,
+and after the compute the core's outbox (its heartbeat HB_HYDRARCD, watched by the valve's
+heartbeat consumer, and the telemetry) goes to the rig behind the RPDO.
 """
 
 from __future__ import annotations
@@ -23,13 +31,17 @@ from collections.abc import Callable
 
 import can
 
+from hydrarc.canopen_devices import CanopenDevicesConfig
+from hydrarc.daemon.canopen_cycle import CanopenCycle
 from hydrarc.daemon.config import DaemonConfig
 from hydrarc.daemon.cycle import ControlCycle
+from hydrarc.dbc import ACCEPTED, PdoChecker
 from hydrarc.dbc.contract import Contract
+from hydrarc.emulator.canopen_rig import CanopenRig
 from hydrarc.emulator.config import EmulatorConfig
 from hydrarc.emulator.node import EmulatorNode
 
-__all__ = ["Frame", "ListBus", "LockstepRig"]
+__all__ = ["Frame", "ListBus", "LockstepRig", "CanopenLockstepRig"]
 
 
 @dataclass(slots=True)
@@ -100,13 +112,13 @@ class LockstepRig:
 
     def __init__(self, daemon_cfg: DaemonConfig, emulator_cfg: EmulatorConfig, contract: Contract,
                  core: ControlCycle | None = None) -> None:
-        self.core = core if core is not None else ControlCycle(daemon_cfg, contract)
+        self.core = core if core is not None else self._make_core(daemon_cfg, contract)
         self.contract = contract
         self.period_ns = self.core.period_ns
         self.wall_ns = 0
         self.bus = ListBus()
-        self.node = EmulatorNode(emulator_cfg, self.bus, contract, clock_ns=lambda: self.wall_ns)  # type: ignore[arg-type]  # duck-typed: the node only calls send()
-        self._queued: list[Frame] = self.bus.take()  # the node's INIT heartbeats, at start
+        self._make_node(emulator_cfg, contract)
+        self._queued: list[Frame] = self._take_node_frames()  # the native node's INIT heartbeats, at start
         self.k = 0
         self.daemon_alive = True
         self.emulator_alive = True
@@ -115,6 +127,21 @@ class LockstepRig:
         self.send_failures_to_safe = 3  # hydrarc.daemon.loop.COMMAND_SEND_FAILURES_TO_SAFE
         self._sync_id = self.core.sync_frame_id
         self._cmd_id = self.core.valve_cmd_frame_id
+
+    # -- the node's edge (overridden by CanopenLockstepRig) ----------------------------------
+    def _make_core(self, daemon_cfg: DaemonConfig, contract: Contract) -> ControlCycle:
+        return ControlCycle(daemon_cfg, contract)
+
+    def _make_node(self, emulator_cfg: EmulatorConfig, contract: Contract) -> None:
+        self.node = EmulatorNode(emulator_cfg, self.bus, contract, clock_ns=lambda: self.wall_ns)  # type: ignore[arg-type]  # duck-typed: the node only calls send()
+
+    def _take_node_frames(self) -> list[Frame]:
+        """What the node sent since the last call."""
+        return self.bus.take()
+
+    def _after_command(self) -> list[Frame]:
+        """Frames the daemon sends after its command in the same cycle (native: none the node reads)."""
+        return []
 
     def _feed_daemon(self, frames: list[Frame], now_ns: int) -> None:
         on_frame = self.core.on_frame
@@ -139,7 +166,7 @@ class LockstepRig:
             self._dead_daemon_period()
             self.k += 1
             return rec
-        late = self._queued + (self.bus.take() if self.emulator_alive else [])
+        late = self._queued + (self._take_node_frames() if self.emulator_alive else [])
         self._queued = []
         if to_daemon is not None and late:
             late = to_daemon(late)
@@ -149,7 +176,7 @@ class LockstepRig:
         sync = [Frame(self._sync_id, sync_payload, len(sync_payload))]
         if self.emulator_alive:
             self._feed_node(to_node(sync) if to_node is not None else sync)
-            answers = self.bus.take()
+            answers = self._take_node_frames()
         else:
             answers = []
         if extra_to_daemon:
@@ -168,7 +195,7 @@ class LockstepRig:
         else:
             self._send_failures = 0
             if self.emulator_alive:
-                cmd = [Frame(self._cmd_id, payload, len(payload))]
+                cmd = [Frame(self._cmd_id, payload, len(payload)), *self._after_command()]
                 delivered = to_node(cmd) if to_node is not None else cmd
                 self._feed_node(delivered)
                 rec.delivered_command = any(f.frame_id == self._cmd_id for f in delivered)
@@ -184,3 +211,69 @@ class LockstepRig:
         node.advance_to(node.t_ns + self.period_ns)
         node.driver.poll(node.t_ns)
         self.bus.take()
+
+
+class CanopenLockstepRig(LockstepRig):
+    """:class:`CanopenCycle` + :class:`CanopenRig` in lockstep (see the module docstring).
+
+    Parameters
+    ----------
+    daemon_cfg, emulator_cfg : the validated configs (lockstep).
+    contract : ``load_canopen_contract()``.
+    devices : the CANopen devices (default: ``daemon_cfg.devices.canopen``); the rig is built as
+        :class:`CanopenEmulatorNode` builds it from what the start-up wrote: the valve watches the
+        daemon's heartbeat for ``valve_heartbeat_consumer_ms``, sends its TPDO1 every
+        ``valve_status_every_n_sync`` SYNCs, every device its heartbeat every
+        ``heartbeat_producer_ms``.
+    core : a :class:`CanopenCycle` built by the caller, else one is built.
+
+    :attr:`node` is the :class:`CanopenRig` (``node.state``, ``node.valve_state``,
+    ``node.plant_input_a``). :attr:`daemon_alive` False: no SYNC, no RPDO, no heartbeat -- the
+    rig runs on its own clock (:meth:`CanopenRig.run_without_sync`): the plant on the setpoint
+    in effect and the valve's heartbeat consumer, whose fault reaction nulls the spool.
+    :attr:`command_send_fails`: nothing the daemon sends after its compute (RPDO, heartbeat,
+    telemetry) reaches the rig, as with a full TX queue.
+    """
+
+    node: CanopenRig  # type: ignore[assignment]
+    core: CanopenCycle
+
+    def __init__(self, daemon_cfg: DaemonConfig, emulator_cfg: EmulatorConfig, contract: Contract,
+                 devices: CanopenDevicesConfig | None = None, core: CanopenCycle | None = None) -> None:
+        self.devices = devices if devices is not None else daemon_cfg.devices.canopen
+        self._from_node: list[Frame] = []
+        sync = contract.message("SYNC")
+        self._sync_checker = PdoChecker(sync)
+        super().__init__(daemon_cfg, emulator_cfg, contract, core)
+
+    def _make_core(self, daemon_cfg: DaemonConfig, contract: Contract) -> CanopenCycle:
+        return CanopenCycle(daemon_cfg, contract, self.devices)
+
+    def _make_node(self, emulator_cfg: EmulatorConfig, contract: Contract) -> None:
+        dev = self.devices
+        period_ms = emulator_cfg.timing.period_s * 1e3
+        self.node = CanopenRig(emulator_cfg, contract, heartbeat_consumer_ms=dev.valve_heartbeat_consumer_ms,
+                               valve_status_every_n_sync=dev.valve_status_every_n_sync,
+                               heartbeat_every_n_sync=max(1, round(dev.heartbeat_producer_ms / period_ms)))
+
+    def _take_node_frames(self) -> list[Frame]:
+        out, self._from_node = self._from_node, []
+        return out
+
+    def _after_command(self) -> list[Frame]:
+        return [Frame(fid, data, len(data)) for fid, data in self.core.outbox]
+
+    def _feed_node(self, frames: list[Frame]) -> None:
+        rig = self.node
+        for f in frames:
+            if f.frame_id == self._sync_id:
+                if self._sync_checker.check(f.data, f.dlc, 0) != ACCEPTED:
+                    continue  # a bad SYNC is no SYNC (CanopenEmulatorNode checks it so)
+                answers = rig.on_sync(self._sync_checker.values[0])
+                self._from_node.extend(Frame(fid, data, len(data)) for fid, data in answers)
+            else:
+                rig.on_frame(f.frame_id, f.data, f.dlc, rig.t_ns)
+
+    def _dead_daemon_period(self) -> None:
+        if self.emulator_alive:
+            self.node.run_without_sync()  # its EMCY: nobody is listening
