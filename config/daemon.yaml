@@ -87,7 +87,7 @@ telemetry:                      # null: the DBC's GenMsgCycleTime; 0: not sent
   tracking_period_s: null       # TELEM_TRACKING, 10 ms
   theta_period_s: null          # TELEM_THETA, 50 ms
   status_period_s: null         # TELEM_STATUS, 50 ms
-  heartbeat_period_s: null      # HB_HYDRARCD, 100 ms
+  heartbeat_period_s: null      # HB_HYDRARCD, 100 ms (CANopen: > 0 and < the valve's heartbeat consumer time)
 
 realtime:                       # optional; each refused setting is one warning, the daemon carries on
   sched_fifo_priority: null     # e.g. 80 (CAP_SYS_NICE or LimitRTPRIO)

@@ -88,6 +88,21 @@ class CanopenCycle(ControlCycle):
         self._monitor_started = False
         self._monitor_events_seen = 0
         super().__init__(cfg, contract, operator_key=operator_key, operator_freshness=operator_freshness)
+        self._check_heartbeat_for_the_valve()
+
+    def _check_heartbeat_for_the_valve(self) -> None:
+        """The valve's heartbeat consumer (0x1016:01, written at start-up) is what protects the
+        axis when the daemon dies; it starts watching with the first heartbeat (CiA 301). A
+        daemon that sends none leaves the valve unwatched (killed: the last setpoint stays in
+        effect), one slower than the consumer time trips the valve while running."""
+        every = self.telemetry.heartbeat.every_cycles
+        consumer_ms = self.devices.valve_heartbeat_consumer_ms
+        period_ms = every * self.period_s * 1e3
+        if every == 0 or not period_ms < consumer_ms:
+            got = "0 (no heartbeat)" if every == 0 else f"{period_ms:g} ms"
+            raise ValueError(f"telemetry.heartbeat_period_s: the valve watches the daemon's heartbeat "
+                             f"(devices.canopen.valve_heartbeat_consumer_ms: {consumer_ms} ms), it must come "
+                             f"more often than that, got {got}")
 
     def _heartbeat_state(self, state: DaemonState) -> int:  # noqa: ARG002 -- the NMT state, whatever the daemon's
         return int(NmtState.OPERATIONAL)

@@ -7,6 +7,7 @@ core's RPDO and heartbeat back to the rig -- the exact frame stream of a lockste
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import pytest
 
@@ -338,6 +339,26 @@ def test_the_valve_falls_to_its_fault_reaction_when_the_daemon_dies():
     assert rig.valve_state in (Cia408State.FAULT_DISABLED, Cia408State.FAULT_REACTION)
     assert rig.plant_input_a == 0.0
     assert [fid for fid, _ in emcy] == [M("EMCY_VALVE").frame_id]
+
+
+@pytest.mark.parametrize(("period_s", "got"), [(0.0, "0 (no heartbeat)"), (0.25, "250 ms"), (0.4, "400 ms")])
+def test_a_daemon_heartbeat_the_valves_consumer_cannot_watch_is_refused(period_s, got):
+    """No heartbeat: the consumer never starts (a killed daemon leaves the valve ACTIVE on its last
+    setpoint); one not faster than the consumer time trips the valve while the loop runs."""
+    cfg = daemon_cfg()
+    cfg = dataclasses.replace(cfg, telemetry=dataclasses.replace(cfg.telemetry, heartbeat_period_s=period_s))
+    msg = ("telemetry.heartbeat_period_s: the valve watches the daemon's heartbeat (devices.canopen."
+           f"valve_heartbeat_consumer_ms: 250 ms), it must come more often than that, got {got}")
+    with pytest.raises(ValueError, match=f"^{re.escape(msg)}$"):
+        make(cfg=cfg)
+
+
+def test_a_daemon_heartbeat_faster_than_the_consumer_time_keeps_the_valve_active():
+    cfg = daemon_cfg()
+    cfg = dataclasses.replace(cfg, telemetry=dataclasses.replace(cfg.telemetry, heartbeat_period_s=0.24))
+    ls = make(cfg=cfg)
+    ls.run(1000)
+    assert ls.core.supervisor.state == DaemonState.TRACKING and ls.rig.valve_state == Cia408State.ACTIVE
 
 
 def test_device_heartbeats_are_judged_on_control_time_not_on_the_shells_clock():

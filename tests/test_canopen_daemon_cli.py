@@ -127,6 +127,11 @@ def test_an_sdo_abort_at_start_up_is_one_line_exit_1_and_no_sync(tmp_path, emula
     ("    valve_node_id: 17\n", "lockstep", "devices: VALVE_RPDO1 has COB-ID 0x211"),
     ("", "realtime", "devices.profile: canopen runs with loop.timing lockstep only so far"),
     ("    bogus: 1\n", "lockstep", "devices.canopen.bogus: unknown key"),
+    # the valve's heartbeat consumer would never start (killed daemon: last setpoint stays) or trip while running
+    ("telemetry:\n  heartbeat_period_s: 0.0\n", "lockstep",
+     "telemetry.heartbeat_period_s: the valve watches the daemon's heartbeat "
+     "(devices.canopen.valve_heartbeat_consumer_ms: 250 ms), it must come more often than that, got 0 (no heartbeat)"),
+    ("telemetry:\n  heartbeat_period_s: 0.25\n", "lockstep", "more often than that, got 250 ms"),
 ])
 def test_bad_devices_config_is_one_line_exit_2(tmp_path, capsys, extra, timing, message):
     rc = main(["--config", daemon_yaml(tmp_path, extra, timing), "--interface", "virtual", "--channel", "unused"])
