@@ -22,7 +22,7 @@ estimators, law, supervisor and telemetry -- with only its frame edge replaced
 
 Run-time supervision: the devices' heartbeats and EMCY frames, and the valve's status-word state,
 go to a :class:`hydrarc.daemon.canopen_monitor.CanopenMonitor` (started at the first cycle, i.e.
-after the start-up's NMT start); each new event trips the supervisor with its
+after the start-up's NMT start); the first new event of a cycle trips the supervisor with its
 :data:`DEVICE_FAULT_CODES` code before that cycle's update, so the command of the same cycle is
 the fail-safe (control word DISABLED, setpoint 0). The first event is in the summary.
 """
@@ -86,7 +86,6 @@ class CanopenCycle(ControlCycle):
         self.valve_cia408_state = int(Cia408State.NOT_READY)  #: state bits of the last valve TPDO1
         self.monitor = CanopenMonitor(contract, self.devices)
         self._monitor_started = False
-        self._monitor_events_seen = 0
         super().__init__(cfg, contract, operator_key=operator_key, operator_freshness=operator_freshness)
         self._check_heartbeat_for_the_valve()
 
@@ -197,10 +196,9 @@ class CanopenCycle(ControlCycle):
             self._monitor_started = True
             mon.start(now_ns)
         mon.check(now_ns)
-        if mon.events != self._monitor_events_seen:
-            self._monitor_events_seen = mon.events
-            assert mon.last is not None
-            self.supervisor.trip(DEVICE_FAULT_CODES[mon.last.kind])
+        event = mon.take_new()  # the first of this cycle's events: a boot-up, not the heartbeat after it
+        if event is not None:
+            self.supervisor.trip(DEVICE_FAULT_CODES[event.kind])
 
     def summary(self) -> dict:
         out = super().summary()

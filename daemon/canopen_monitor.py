@@ -15,7 +15,8 @@ Frames are checked with :class:`hydrarc.dbc.pdo.PdoChecker` (DLC, ranges); a rej
 counted and is not a sign of life. The first event is latched in :attr:`CanopenMonitor.first`
 with its time, the most recent in :attr:`CanopenMonitor.last`; all are counted by kind. Pure:
 ``now_ns`` is an argument. :class:`hydrarc.daemon.canopen_cycle.CanopenCycle` trips the supervisor
-on every new event (:data:`hydrarc.daemon.canopen_cycle.DEVICE_FAULT_CODES`).
+once per cycle with the first event of that cycle (:meth:`CanopenMonitor.take_new`,
+:data:`hydrarc.daemon.canopen_cycle.DEVICE_FAULT_CODES`).
 """
 
 from __future__ import annotations
@@ -76,6 +77,7 @@ class CanopenMonitor:
         self.first: MonitorEvent | None = None
         self.last: MonitorEvent | None = None   #: the most recent event
         self.events = 0                         #: all events so far (a change means a new one)
+        self._first_new: MonitorEvent | None = None  # the first event since take_new()
         self.counts: dict[DeviceFault, int] = dict.fromkeys(DeviceFault, 0)
         self.rejected = 0
         self._lost: set[str] = set()   # devices whose heartbeat loss is reported (once per loss)
@@ -97,6 +99,14 @@ class CanopenMonitor:
         self.last = MonitorEvent(device, kind, detail, now_ns)
         if self.first is None:
             self.first = self.last
+        if self._first_new is None:
+            self._first_new = self.last
+
+    def take_new(self) -> MonitorEvent | None:
+        """The first event since the last call (None: none), e.g. a boot-up message before the
+        PRE-OPERATIONAL heartbeat that follows it in the same cycle: the cause, not its echo."""
+        event, self._first_new = self._first_new, None
+        return event
 
     def on_frame(self, frame_id: int, data: bytes | bytearray, dlc: int, now_ns: int) -> bool:
         """A received frame; True when it was a heartbeat or EMCY of a device (consumed)."""

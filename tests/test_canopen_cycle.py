@@ -398,3 +398,25 @@ def test_operator_reset_clears_the_valves_fault_by_the_reset_edge_then_safe():
         ls.step()
         n += 1
     assert ls.core.supervisor.state == DaemonState.TRACKING and ls.rig.valve_state == Cia408State.ACTIVE
+
+
+def test_a_bootup_in_the_sync_that_also_carries_the_heartbeats_is_latched_as_bootup():
+    """Found by the fault matrix (3 of 100 valve boot-ups latched DEVICE_NMT_STATE): when the
+    reboot falls on a heartbeat SYNC the boot-up message and the PRE-OPERATIONAL heartbeat come
+    in one window; the supervisor must get the cause, the boot-up, not the heartbeat after it."""
+    from hydrarc.emulator.scenario import DeviceFaultInjection, ScenarioConfig
+
+    ecfg = dataclasses.replace(rig_cfg(), scenario=ScenarioConfig(
+        device_faults=(DeviceFaultInjection(at_s=0.599, device="valve", kind="bootup"),)))  # SYNC 600: heartbeats
+    dev = CanopenDevicesConfig(valve_rated_stroke_m=rated_stroke_of(ecfg))
+    core = CanopenCycle(daemon_cfg(), CONTRACT, dev)
+    rig = CanopenRig(ecfg, CONTRACT, heartbeat_consumer_ms=dev.valve_heartbeat_consumer_ms,
+                     valve_status_every_n_sync=dev.valve_status_every_n_sync)
+    ls = Lockstep(core, rig)
+    ls.run(599)
+    assert core.supervisor.state == DaemonState.TRACKING
+    ls.step()
+    mon = core.monitor
+    assert mon.first is not None and mon.first.kind.name == "BOOTUP"
+    assert mon.last is not None and mon.last.kind.name == "NMT_STATE"   # both in this window
+    assert core.in_safe and core.supervisor.fault == FaultCode.DEVICE_BOOTUP

@@ -72,6 +72,22 @@ def test_bootup_in_the_middle_of_a_run():
         "valve", DeviceFault.BOOTUP, 333 * MS)
 
 
+def test_take_new_gives_the_first_event_since_the_last_take():
+    mon = CanopenMonitor(CONTRACT, CFG)
+    mon.start(0)
+    assert mon.take_new() is None
+    for state in (NmtState.BOOTUP, NmtState.PRE_OPERATIONAL):     # a reboot, then its first heartbeat
+        fid, data = hb("valve", state)
+        mon.on_frame(fid, data, 1, 5 * MS)
+    event = mon.take_new()
+    assert event is not None and event.kind == DeviceFault.BOOTUP and mon.last.kind == DeviceFault.NMT_STATE
+    assert mon.take_new() is None
+    fid, data = hb("encoder", NmtState.STOPPED)
+    mon.on_frame(fid, data, 1, 6 * MS)
+    event = mon.take_new()
+    assert event is not None and (event.device, event.kind) == ("encoder", DeviceFault.NMT_STATE)
+
+
 def test_a_heartbeat_that_is_not_operational():
     mon = CanopenMonitor(CONTRACT, CFG)
     mon.start(0)
