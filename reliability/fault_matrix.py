@@ -392,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
         n_rows += len(rows)
         if profile == "canopen":
             tables.append("CANopen device profile (`CanopenCycle` + the emulated CiA 408/406/404 devices); "
-                          "valve fail-safe = the CiA 408 valve's state leaving ACTIVE:\n")
+                          "valve fail-safe = the CiA 408 valve's state leaving ACTIVE:")
         tables.append("\n".join(table(rows, with_state=profile == "canopen")))
     text = "\n\n".join(tables)
     print(text)
