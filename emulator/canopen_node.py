@@ -16,6 +16,13 @@
 Before the rig exists (devices not OPERATIONAL) a SYNC is ignored, as a CANopen device sends no
 PDO outside OPERATIONAL.
 
+A silent bus (lockstep): a device's own timers do not stop with its master. When no SYNC has
+come for ``timing.lockstep_wall_timeout_s`` of wall clock (the daemon killed, its bus gone),
+emulator time runs on the wall clock from the last SYNC on: the valve's heartbeat consumer
+(0x1016:01) reaches its fault reaction -- FAULT_DISABLED, null spool, EMCY 0x8130 -- and the
+devices send their heartbeats every producer period (0x1017) of wall time
+(:meth:`CanopenEmulatorNode.on_idle`). The next SYNC returns to lockstep.
+
 Scenario (``scenario.device_faults``, ``scenario.sdo_aborts`` of the emulator config): from
 ``at_s`` of emulator time a device stops its heartbeat, sends an EMCY, or boots up again (a
 boot-up message, then PRE-OPERATIONAL heartbeats and no PDOs; a rebooted valve ignores the RPDO
@@ -25,15 +32,14 @@ one object at start-up.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping
 
 import can
 import canopen
 
 from hydrarc.canopen_devices import CanopenDevicesConfig
-from hydrarc.dbc import ACCEPTED, Contract, PdoChecker
-
-from hydrarc.dbc import NmtState
+from hydrarc.dbc import ACCEPTED, Contract, NmtState, PdoChecker
 
 from .canopen_rig import CanopenRig
 from .canopen_slaves import EmulatedSlave
@@ -61,12 +67,22 @@ class CanopenEmulatorNode:
         Node IDs of the slaves.
     refuse : device -> {(index, subindex): abort code}
         SDO writes a slave refuses (fault injection at start-up).
+    clock_ns : callable
+        Monotonic wall clock [ns] for the silent-bus timers (``time.monotonic_ns``); injectable.
     """
 
     def __init__(self, cfg: EmulatorConfig, bus: can.BusABC, network: canopen.Network, contract: Contract,
                  devices: CanopenDevicesConfig,
-                 refuse: Mapping[str, Mapping[tuple[int, int], int]] | None = None) -> None:
+                 refuse: Mapping[str, Mapping[tuple[int, int], int]] | None = None,
+                 clock_ns: Callable[[], int] = time.monotonic_ns) -> None:
         self.cfg = cfg
+        self._clock_ns = clock_ns
+        self._silence_ns = round(cfg.timing.lockstep_wall_timeout_s * 1e9)
+        self._last_sync_wall_ns = 0
+        self._last_sync_t_ns = 0            # emulator time at the last SYNC
+        self._heartbeat_period_ns = 0       # the devices' 0x1017, read when the rig is built
+        self._next_idle_heartbeat_ns = 0
+        self.idle_heartbeats = 0            # heartbeat rounds sent on the wall clock (silent bus)
         self.bus = bus
         self.contract = contract
         self.devices = devices
@@ -107,6 +123,7 @@ class CanopenEmulatorNode:
         heartbeat_every = max(1, round(producer_ms / period_ms)) if producer_ms else 0
         for slave in self.slaves.values():
             slave.stop()  # from here the rig sends the heartbeats, on emulator time
+        self._heartbeat_period_ns = producer_ms * 1_000_000
         return CanopenRig(self.cfg, self.contract, heartbeat_consumer_ms=watch_ms,
                           valve_status_every_n_sync=valve.value(0x1800, 2),
                           heartbeat_every_n_sync=heartbeat_every if heartbeat_every else 1 << 62)
@@ -124,7 +141,9 @@ class CanopenEmulatorNode:
                     self.ignored_syncs += 1
                     return
                 self.rig = self._build_rig()
+            self._last_sync_wall_ns = self._clock_ns()
             frames = self.rig.on_sync(self._sync_checker.values[0])
+            self._last_sync_t_ns = self.rig.t_ns
             frames += self._scenario(self.rig.t_s)
             for frame_id, payload in frames:
                 if frame_id in self._silent_ids:
@@ -168,12 +187,47 @@ class CanopenEmulatorNode:
         except (can.CanError, OSError):
             self.send_errors += 1
 
+    def on_idle(self, wall_ns: int) -> None:
+        """The silent bus at wall time ``wall_ns``: nothing while a SYNC came within
+        ``timing.lockstep_wall_timeout_s``; then the valve's heartbeat consumer on the wall
+        clock from the last SYNC on (its fault reaction's EMCY) and the devices' heartbeats every
+        producer period of wall time."""
+        rig = self.rig
+        if rig is None:
+            return  # before the start the slaves' own (wall-clock) heartbeats run
+        silent_ns = wall_ns - self._last_sync_wall_ns
+        if silent_ns <= self._silence_ns:
+            self._next_idle_heartbeat_ns = 0
+            return
+        for frame_id, payload in rig.check_heartbeat(self._last_sync_t_ns + silent_ns):
+            if frame_id not in self._silent_ids:
+                self._send(frame_id, payload)
+        if self._heartbeat_period_ns and wall_ns >= self._next_idle_heartbeat_ns:
+            self._next_idle_heartbeat_ns = wall_ns + self._heartbeat_period_ns
+            self.idle_heartbeats += 1
+            for device, codec in self._hb.items():
+                if codec.frame_id in self._silent_ids:
+                    continue
+                state = NmtState.PRE_OPERATIONAL if device in self._rebooted else NmtState.OPERATIONAL
+                self._send(codec.frame_id, codec.encode((int(state),)))
+
+    #: frames already received that :meth:`run` still serves after ``should_stop()`` (a bound:
+    #: a flooded bus must not keep a stopping emulator alive)
+    DRAIN_FRAMES = 1000
+
     def run(self, should_stop: Callable[[], bool]) -> None:
-        """Serve the bus until ``should_stop()``."""
+        """Serve the bus until ``should_stop()``, then the frames already received (the daemon's
+        last RPDO and SYNC of its shutdown, when both stop together)."""
         while not should_stop():
             msg = self.bus.recv(0.05)
             if msg is not None:
                 self.handle(msg)
+            self.on_idle(self._clock_ns())
+        for _ in range(self.DRAIN_FRAMES):
+            msg = self.bus.recv(0)
+            if msg is None:
+                break
+            self.handle(msg)
 
     def stop(self) -> None:
         for slave in self.slaves.values():

@@ -1,9 +1,10 @@
 """Configuration of the emulator process (``config/emulator.yaml``), frozen dataclasses.
 
 Top-level keys: ``bus``, ``dbc``, ``plant_model``, ``plant``, ``initial_position_m``,
-``sensors``, ``valve_driver``, ``timing``, ``heartbeat_period_s``, ``scenario``. Every key is
-optional (the defaults are the paper's axis on ``socketcan``/``vcan0``); unknown keys are
-rejected with their path. See ``docs/emulator.md``.
+``sensors``, ``valve_driver``, ``timing``, ``heartbeat_period_s``, ``scenario``, ``devices``.
+Every key is optional (the defaults are the paper's axis on ``socketcan``/``vcan0``, native
+devices); unknown keys are rejected with their path. See ``docs/emulator.md``;
+``devices.profile: canopen`` (``config/emulator-canopen.yaml``): ``docs/canopen.md``.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 from typing import Any, Literal, cast
 
 from hydrarc.canbus import BusConfig
+from hydrarc.canopen_devices import CanopenDevicesConfig
 from hydrarc.config import ConfigError, from_mapping, load_yaml, resolve_config_file, spec
 
 from .plant.params import PlantParams
@@ -21,7 +23,8 @@ from .scenario import ScenarioConfig
 from .sensors import SensorsConfig
 from .valve_driver import ValveDriverConfig
 
-__all__ = ["TimingConfig", "EmulatorConfig", "load_emulator_config", "resolve_dbc_path"]
+__all__ = ["TimingConfig", "CanopenNodeIds", "EmulatorDevicesSection", "EmulatorConfig", "load_emulator_config",
+           "resolve_dbc_path"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,34 @@ class TimingConfig:
 
 
 @dataclass(frozen=True)
+class CanopenNodeIds:
+    """``devices.canopen:`` -- the node IDs of the emulated CANopen devices (and the daemon's,
+    whose heartbeat the valve may be told to watch). Everything else -- PDO mapping, transmission
+    types, heartbeat times, the valve's modes -- the daemon writes by SDO at start-up."""
+
+    daemon_node_id: int = spec(1, ge=1, le=127, doc="the daemon's node ID (its heartbeat 0x700 + id)")
+    valve_node_id: int = spec(16, ge=1, le=127, doc="CiA 408 servovalve")
+    encoder_node_id: int = spec(32, ge=1, le=127, doc="CiA 406 linear encoder")
+    pressure_node_id: int = spec(48, ge=1, le=127, doc="CiA 404 pressure transducer")
+
+    def devices_config(self) -> CanopenDevicesConfig:
+        """As :class:`CanopenDevicesConfig` (node IDs set, the rest unused by the emulator);
+        raises :class:`ConfigError` when two IDs are equal."""
+        return CanopenDevicesConfig(daemon_node_id=self.daemon_node_id, valve_node_id=self.valve_node_id,
+                                    encoder_node_id=self.encoder_node_id, pressure_node_id=self.pressure_node_id)
+
+
+@dataclass(frozen=True)
+class EmulatorDevicesSection:
+    """``devices:`` -- which devices the emulator plays: ``hydrarc`` (the native contract of
+    ``dbc/hydrarc.dbc``) or ``canopen`` (a CiA 408 valve, CiA 406 encoder and CiA 404 pressure
+    transducer as CANopen slaves, ``dbc/canopen-rig.dbc``; lockstep timing only)."""
+
+    profile: Literal["hydrarc", "canopen"] = "hydrarc"
+    canopen: CanopenNodeIds = CanopenNodeIds()
+
+
+@dataclass(frozen=True)
 class EmulatorConfig:
     """The whole ``config/emulator.yaml``."""
 
@@ -60,8 +91,15 @@ class EmulatorConfig:
     timing: TimingConfig = TimingConfig()
     heartbeat_period_s: float = spec(0.1, gt=0.0, doc="period of HB_ENCODER/HB_PRESSURE_NODE/HB_VALVE_DRIVER [s]")
     scenario: ScenarioConfig = ScenarioConfig()
+    devices: EmulatorDevicesSection = EmulatorDevicesSection()
 
     def __post_init__(self) -> None:
+        if self.devices.profile == "canopen":
+            if self.timing.mode != "lockstep":
+                # the emulated CANopen devices advance the plant one period per SYNC (docs/canopen.md)
+                raise ValueError(f"devices.profile: canopen runs with timing.mode lockstep only, "
+                                 f"got {self.timing.mode}")
+            self.devices.canopen.devices_config()  # distinct node IDs
         if self.timing.command_delay_s and self.valve_driver.apply_mode == "on-sync":
             raise ValueError(f"timing.command_delay_s: must be 0 with valve_driver.apply_mode on-sync (a command "
                              f"takes effect at the next SYNC), got {self.timing.command_delay_s:g}")
@@ -72,7 +110,8 @@ class EmulatorConfig:
 
 
 def resolve_dbc_path(cfg: EmulatorConfig, config_path: str | Path | None) -> Path | None:
-    """The DBC file to load (None: the packaged ``hydrarc.dbc``); raises :class:`ConfigError`
+    """The DBC file to load (None: the packaged one of ``devices.profile``, ``hydrarc.dbc`` or
+    ``canopen-rig.dbc``); raises :class:`ConfigError`
     naming ``dbc`` if the file does not exist."""
     return resolve_config_file(cfg.dbc, config_path, "dbc")
 

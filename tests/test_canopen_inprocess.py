@@ -74,6 +74,13 @@ def test_demo_canopen_prints_the_summary_and_stays_within_1_2x_of_the_native_pro
     assert log.frames > 1500 * 4
     # every frame but the start-up's SDO traffic (0x580 + id, 0x600 + id: not in the DBC) is known
     assert log.unknown_ids and all(0x580 < fid < 0x600 or 0x600 < fid < 0x680 for fid in log.unknown_ids)
+    # and hydrarc-plot draws all its figures from it: the pressures and the spool from the PDOs
+    from hydrarc.tools.plot_log import FIGURE_NAMES
+    from hydrarc.tools.plot_log import main as plot_main
+
+    assert plot_main([str(tmp_path / "run.log"), "--dbc", "dbc/canopen-rig.dbc", "-o", str(tmp_path / "plots"),
+                      "--dpi", "40"]) == 0
+    assert sorted(p.stem for p in (tmp_path / "plots").glob("*.png")) == sorted(FIGURE_NAMES)
 
 
 # ---------------------------------------------------------------- scenario: device faults

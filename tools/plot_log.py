@@ -67,9 +67,10 @@ def _draw_tracking_error(ax, s: _Series) -> None:
 
 
 def _draw_position(ax, s: _Series) -> None:
-    if s.has("ENCODER_Position"):
-        t, x_mm = s.get("ENCODER_Position", 1e3)
-        ax.plot(t, x_mm, lw=0.8, color="C0", label="position x1 (encoder)")
+    for signal in ("ENCODER_Position", "ENCODER_TPDO1_Position"):  # native contract, CANopen profile
+        if s.has(signal):
+            t, x_mm = s.get(signal, 1e3)
+            ax.plot(t, x_mm, lw=0.8, color="C0", label="position x1 (encoder)")
     if s.has("TELEM_TRACKING_Desired"):
         t, xd_mm = s.get("TELEM_TRACKING_Desired", 1e3)
         ax.plot(t, xd_mm, lw=0.8, ls="--", color="C1", label="desired x1d")
@@ -104,11 +105,24 @@ def _draw_current(ax, s: _Series) -> None:
     ax.legend(loc="upper right", fontsize="small")
 
 
+def _draw_spool(ax, s: _Series) -> None:
+    """The CANopen profile's valve command: a spool position setpoint (CiA 408), not a current."""
+    if s.has("VALVE_RPDO1_SpoolSetpoint"):
+        t, pct = s.get("VALVE_RPDO1_SpoolSetpoint")
+        ax.plot(t, pct, lw=0.8, color="C0", label="setpoint (VALVE_RPDO1)")
+    if s.has("VALVE_TPDO1_SpoolActual"):
+        t, pct = s.get("VALVE_TPDO1_SpoolActual")
+        ax.plot(t, pct, lw=0.8, ls="--", color="C2", label="actual (VALVE_TPDO1)")
+    ax.set_ylabel("spool [% of rated stroke]")
+    ax.legend(loc="upper right", fontsize="small")
+
+
 def _draw_pressures(ax, s: _Series) -> None:
-    for signal, label, style in (("PRESSURE_P1", "P1", "-"), ("PRESSURE_P2", "P2", "-"), ("PRESSURE_PS", "PS", ":")):
-        if s.has(signal):
-            t, p_mpa = s.get(signal, 1e-6)
-            ax.plot(t, p_mpa, lw=0.8, ls=style, label=label)
+    prefix = "PRESSURE_" if s.has("PRESSURE_P1") else "PRESSURE_TPDO1_"  # native contract, CANopen profile
+    for name, style in (("P1", "-"), ("P2", "-"), ("PS", ":")):
+        if s.has(prefix + name):
+            t, p_mpa = s.get(prefix + name, 1e-6)
+            ax.plot(t, p_mpa, lw=0.8, ls=style, label=name)
     ax.set_ylabel("pressure [MPa]")
     ax.legend(loc="upper right", fontsize="small", ncol=3)
 
@@ -125,7 +139,10 @@ def _draw_state(ax, s: _Series, state_names: dict[int, str]) -> None:
 def make_figures(log: CandumpLog, contract=None) -> dict:
     """The figures (matplotlib ``Figure``, Agg canvas, no pyplot state) for the signals in ``log``.
 
-    Keys are from :data:`FIGURE_NAMES`; a figure whose signals are absent is left out.
+    Keys are from :data:`FIGURE_NAMES`; a figure whose signals are absent is left out. A log of
+    the CANopen profile (``dbc/canopen-rig.dbc``) gives the same figures from its PDOs;
+    ``current`` then shows the valve's command as it is on that bus, the spool position setpoint
+    and actual value in % of the rated stroke.
     """
     from matplotlib.figure import Figure
 
@@ -137,13 +154,15 @@ def make_figures(log: CandumpLog, contract=None) -> dict:
     panels = []  # (name, height, draw(ax_or_axes)) in overview order
     if s.has("TELEM_TRACKING_Error"):
         panels.append(("tracking_error", 1, lambda ax: _draw_tracking_error(ax, s)))
-    if s.has("ENCODER_Position") or s.has("TELEM_TRACKING_Desired"):
+    if s.has("ENCODER_Position") or s.has("ENCODER_TPDO1_Position") or s.has("TELEM_TRACKING_Desired"):
         panels.append(("position", 1, lambda ax: _draw_position(ax, s)))
     if s.has("TELEM_THETA_Theta1", "TELEM_THETA_Theta2", "TELEM_THETA_Theta3"):
         panels.append(("theta", 3, lambda axes: _draw_theta(axes, s)))
     if s.has("VALVE_CMD_Current") or s.has("VALVE_STATUS_Current"):
         panels.append(("current", 1, lambda ax: _draw_current(ax, s)))
-    if s.has("PRESSURE_P1") or s.has("PRESSURE_P2"):
+    elif s.has("VALVE_RPDO1_SpoolSetpoint") or s.has("VALVE_TPDO1_SpoolActual"):
+        panels.append(("current", 1, lambda ax: _draw_spool(ax, s)))
+    if s.has("PRESSURE_P1") or s.has("PRESSURE_P2") or s.has("PRESSURE_TPDO1_P1") or s.has("PRESSURE_TPDO1_P2"):
         panels.append(("pressures", 1, lambda ax: _draw_pressures(ax, s)))
     figures = {}
     for name, rows, draw in panels:
@@ -192,7 +211,8 @@ def _parser() -> OneLineArgumentParser:
     p = OneLineArgumentParser(prog="hydrarc-plot", description="Plot a candump -L log of a hydrarc run as PNG figures.")
     p.add_argument("log", metavar="RUN.log", help="candump -L log (candump -L vcan0 > run.log)")
     p.add_argument("-o", "--output", metavar="DIR", required=True, help="directory for the PNG files")
-    p.add_argument("--dbc", default=None, help="bus contract DBC (default: the packaged hydrarc.dbc)")
+    p.add_argument("--dbc", default=None, help="bus contract DBC (default: the packaged hydrarc.dbc; "
+                                               "dbc/canopen-rig.dbc for a run over the CANopen profile)")
     p.add_argument("--channel", default=None, help="only frames of this interface (for candump -L any logs)")
     p.add_argument("--dpi", type=int, default=120, help="PNG resolution (default 120)")
     return p
@@ -211,7 +231,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"hydrarc-plot: {exc}", file=sys.stderr)
         return 2
     try:
-        contract = load_contract(args.dbc)
+        # a log is read by what the DBC describes: E2E where its messages have it (the native
+        # contract, the daemon's own frames), DLC and ranges for CANopen PDOs
+        contract = load_contract(args.dbc, require_e2e=False)
         log = read_candump_log(args.log, contract, channel=args.channel)
     except (LogError, ContractError) as exc:
         print(f"hydrarc-plot: {exc}", file=sys.stderr)
