@@ -32,15 +32,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import heapq
-import itertools
 import math
 import os
 import sys
 import time
 
-import can
-import numpy as np
 import yaml
 
 from hydrarc.config import ConfigError, from_mapping, load_yaml
@@ -51,129 +47,9 @@ from hydrarc.daemon.service.sdnotify import Notifier
 from hydrarc.dbc.contract import load_contract
 from hydrarc.emulator.config import load_emulator_config
 from hydrarc.emulator.node import EmulatorNode
+from hydrarc.tools.simclock import SimBus, TimingModel, World
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-MS = 1_000_000
-
-
-@dataclasses.dataclass(frozen=True)
-class TimingModel:
-    """The drawn delays (see the module docstring); all zero: the ideal loop."""
-
-    arrival_scale: float = 1.0
-    compute: bool = True
-    stall_rate: float = 1e-3
-    stall_ms: tuple[float, float] = (1.0, 3.0)  # a stall's length, uniform [ms]
-    frame_gap_ns: int = 20_000   # between the frames of one answer (wire time of a frame ~ 0.1 ms at 1 Mbit/s)
-    tick_ns: int = 1_000         # every clock read costs this much (the code between two reads)
-
-
-class World:
-    """The simulated clock and the bus between the daemon and the emulator node."""
-
-    def __init__(self, model: TimingModel, seed: int, sync_id: int, cmd_id: int) -> None:
-        self.model = model
-        self.sync_id, self.cmd_id = sync_id, cmd_id
-        self.rng = np.random.default_rng(seed)
-        self.now_ns = 0
-        self._queue: list[tuple[int, int, can.Message]] = []  # frames on their way to the daemon
-        self._seq = itertools.count()
-        self.node: EmulatorNode | None = None
-        self._node_idle_ns = 0
-        self._answer_at_ns = 0
-        self._answer_frames = 0
-        self.stalls = 0
-
-    # the clocks
-    def daemon_clock(self) -> int:
-        self.now_ns += self.model.tick_ns
-        return self.now_ns
-
-    def node_clock(self) -> int:
-        return self.now_ns
-
-    def _advance(self, t_ns: int) -> None:
-        """Time passes to ``t_ns``: the node's periodic idle work on the way."""
-        node = self.node
-        while self._node_idle_ns <= t_ns:
-            self.now_ns = max(self.now_ns, self._node_idle_ns)
-            node.idle(self.now_ns)
-            self._node_idle_ns += MS
-        self.now_ns = max(self.now_ns, t_ns)
-
-    # draws
-    def arrival_ns(self) -> int:
-        m = self.model
-        if m.arrival_scale == 0.0:
-            return 0
-        u = self.rng.random()
-        ms = self.rng.uniform(0.16, 0.45) if u < 0.8 else self.rng.uniform(0.45, 0.9)
-        return int(ms * m.arrival_scale * MS)
-
-    def compute_ns(self) -> int:
-        if not self.model.compute:
-            return 0
-        if self.rng.random() < 0.01:  # the tail beyond p99, log-uniform up to 3 ms
-            return int(0.25 * MS * math.exp(self.rng.uniform(0.0, math.log(12.0))))
-        return int(90_000 * math.exp(0.43 * self.rng.standard_normal()))  # p99 ~ 90 e^(2.33 * 0.43) ~ 245 us
-
-    # the emulator node's side of the bus
-    def node_sends(self, msg: can.Message) -> None:
-        t = self._answer_at_ns + self._answer_frames * self.model.frame_gap_ns
-        self._answer_frames += 1
-        heapq.heappush(self._queue, (max(t, self.now_ns), next(self._seq), msg))
-
-    # the daemon's side
-    def daemon_sends(self, msg: can.Message) -> None:
-        fid = msg.arbitration_id
-        if fid not in (self.sync_id, self.cmd_id):
-            return  # telemetry, heartbeat: nobody listens here
-        copy = can.Message(arbitration_id=fid, is_extended_id=False, dlc=msg.dlc, data=bytes(msg.data))
-        if fid == self.sync_id:  # the node answers after the drawn delay
-            self._answer_at_ns = self.now_ns + self.arrival_ns()
-            self._answer_frames = 0
-        else:
-            self._answer_at_ns = self.now_ns
-            self._answer_frames = 0
-        self.node.handle(copy, self.now_ns)
-
-    def daemon_recv(self, timeout_s: float | None) -> can.Message | None:
-        if self.model.stall_rate and self.rng.random() < self.model.stall_rate / 4:  # ~4 recv calls a cycle
-            self.stalls += 1
-            self._advance(self.now_ns + int(self.rng.uniform(*self.model.stall_ms) * MS))
-        limit = self.now_ns + (int(timeout_s * 1e9) if timeout_s is not None else 10 * MS)
-        if self._queue and self._queue[0][0] <= limit:
-            t, _, msg = heapq.heappop(self._queue)
-            self._advance(t)
-            return msg
-        self._advance(limit)
-        return None
-
-
-class SimBus(can.BusABC):
-    """The daemon's bus: frames to and from :class:`World`."""
-
-    def __init__(self, world: World, side: str) -> None:  # noqa: D107 (no super().__init__: no config merging)
-        self.world = world
-        self.side = side
-        self._filters = None
-        self._periodic_tasks = []
-        self.channel_info = f"simulated {side}"
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:  # noqa: ARG002
-        if self.side == "daemon":
-            self.world.daemon_sends(msg)
-        else:
-            self.world.node_sends(msg)
-
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        return self.world.daemon_recv(timeout)
-
-    def _recv_internal(self, timeout):  # pragma: no cover -- recv is overridden
-        return None, False
-
-    def shutdown(self) -> None:
-        pass
 
 
 def _set(data: dict, assignment: str) -> None:
@@ -208,7 +84,8 @@ def run(model: TimingModel, seed: int, seconds: float, trajectory: str, controll
     ecfg = load_emulator_config(os.path.join(REPO, "config", "emulator.yaml"), interface="virtual",
                                 channel="unused", timing="realtime")
     ecfg = dataclasses.replace(ecfg, valve_driver=dataclasses.replace(ecfg.valve_driver, apply_mode=actuation))
-    world = World(model, seed, contract.message("SYNC").frame_id, contract.message("VALVE_CMD").frame_id)
+    world = World(model, seed, contract.message("SYNC").frame_id,
+                  {contract.message("SYNC").frame_id, contract.message("VALVE_CMD").frame_id})
     world.node = EmulatorNode(ecfg, SimBus(world, "node"), contract, clock_ns=world.node_clock)
     core = ControlCycle(dcfg, contract)
     core.warm_up()

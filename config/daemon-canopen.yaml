@@ -4,6 +4,7 @@
 # telemetry, ...). At start-up the daemon configures each device by SDO (every write read back),
 # starts them by NMT, then runs the loop over the PDOs of dbc/canopen-rig.dbc as SYNC producer
 # and heartbeat consumer. Against the emulator: hydrarc-emulator --config config/emulator-canopen.yaml
+# (both realtime, or --timing lockstep on both).
 
 bus:
   interface: socketcan          # --interface overrides
@@ -13,11 +14,11 @@ bus:
 dbc: null                       # null: with devices.profile canopen, the packaged dbc/canopen-rig.dbc
 
 loop:
-  timing: lockstep              # the CANopen profile runs lockstep only so far (realtime: refused, exit 2)
-  sensor_timeout_s: 0.5         # wall-clock wait for a cycle's TPDOs before it runs without them
+  timing: realtime              # realtime: SYNC every period_s on the clock (a rig) | lockstep (the emulator, tests)
+  sensor_timeout_s: 0.5         # lockstep: wall-clock wait for a cycle's TPDOs before it runs without them
 
 devices:                        # docs/canopen.md
-  profile: canopen              # hydrarc: the native E2E contract | canopen: CiA 408/406/404 (lockstep only so far)
+  profile: canopen              # hydrarc: the native E2E contract | canopen: CiA 408/406/404
   canopen:                      # used with profile canopen; the DBC default is then dbc/canopen-rig.dbc
     daemon_node_id: 1           # the daemon's heartbeat 0x700 + id, watched by the valve (0x1016:01)
     valve_node_id: 16           # CiA 408 servovalve; COB-IDs must match the DBC (checked, exit 2)

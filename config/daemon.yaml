@@ -121,7 +121,7 @@ operator_can:                   # OPERATOR_CMD frames on the CAN bus (docs/secur
   alarm_clear_s: 60.0           # it clears after this long without a failure
 
 devices:                        # docs/canopen.md
-  profile: hydrarc              # hydrarc: the native E2E contract | canopen: CiA 408/406/404 (lockstep only so far)
+  profile: hydrarc              # hydrarc: the native E2E contract | canopen: CiA 408/406/404 (config/daemon-canopen.yaml)
   canopen:                      # used with profile canopen; the DBC default is then dbc/canopen-rig.dbc
     daemon_node_id: 1           # the daemon's heartbeat 0x700 + id, watched by the valve (0x1016:01)
     valve_node_id: 16           # CiA 408 servovalve; COB-IDs must match the DBC (checked, exit 2)

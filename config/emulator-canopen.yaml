@@ -4,7 +4,8 @@
 # pressure transducer with the object dictionaries of dbc/eds/. They boot, answer the daemon's
 # SDO configuration and NMT start, then send their PDOs (dbc/canopen-rig.dbc) on every SYNC.
 # Run with:  hydrarc-emulator --config config/emulator-canopen.yaml
-# and the daemon with config/daemon-canopen.yaml. Unknown keys are rejected with their path.
+# and the daemon with config/daemon-canopen.yaml (both realtime; or --timing lockstep on both).
+# Unknown keys are rejected with their path.
 
 bus:
   interface: socketcan          # --interface overrides
@@ -24,9 +25,11 @@ devices:
   # the daemon writes them by SDO at start-up, and the emulated devices behave as written.
 
 timing:
-  mode: lockstep                # the only mode of the CANopen profile so far: one period of plant per SYNC
+  mode: realtime                # lockstep: one period of plant per SYNC | realtime: the plant runs to each SYNC's
+                                # time on the clock, the devices' timers (heartbeats, the valve's consumer) on it;
+                                # --timing overrides (the daemon's loop.timing must be the same)
   period_s: 0.001
-  lockstep_wall_timeout_s: 0.25 # no SYNC this long (wall clock): the devices' own timers run on the wall
+  lockstep_wall_timeout_s: 0.25 # lockstep, no SYNC this long (wall clock): the devices' own timers run on the wall
                                 # clock -- the valve's heartbeat consumer trips its fault reaction (EMCY 0x8130)
 
 sensors:

@@ -258,10 +258,6 @@ class DaemonConfig:
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 
     def __post_init__(self) -> None:
-        if self.devices.profile == "canopen" and self.loop.timing != "lockstep":
-            # the realtime loop has not run over the CANopen PDOs yet (docs/canopen.md)
-            raise ValueError(f"devices.profile: canopen runs with loop.timing lockstep only so far, "
-                             f"got {self.loop.timing}")
         period = self.loop.period_s
         d_c = self.controller.params.delay_compensation_s
         if not d_c < period:  # the command of a sample must land before the next sample

@@ -10,8 +10,12 @@
   the valve's heartbeat consumer time 0x1016:01 (node and time), its TPDO1 transmission type
   0x1800:02 and the producer heartbeat time 0x1017 -- so that the emulated devices behave as
   configured, not as assumed. From then on the slaves' own heartbeat timers (wall clock) are
-  stopped: the rig sends the heartbeats on emulator time, one period of plant time per SYNC
-  (lockstep).
+  stopped: the node sends the heartbeats -- lockstep with every n-th SYNC (one period of plant
+  time per SYNC), realtime every producer period (0x1017) of the emulator's clock.
+
+Timing (``timing.mode``): lockstep -- one period of plant time per SYNC; realtime -- emulator
+time is the clock since the first SYNC, the plant runs to each SYNC's receive time, the valve's
+heartbeat consumer runs on that clock all the time.
 
 Before the rig exists (devices not OPERATIONAL) a SYNC is ignored, as a CANopen device sends no
 PDO outside OPERATIONAL.
@@ -76,7 +80,9 @@ class CanopenEmulatorNode:
                  refuse: Mapping[str, Mapping[tuple[int, int], int]] | None = None,
                  clock_ns: Callable[[], int] = time.monotonic_ns) -> None:
         self.cfg = cfg
+        self.realtime = cfg.timing.mode == "realtime"
         self._clock_ns = clock_ns
+        self._t0_wall_ns: int | None = None   # realtime: the first SYNC's receive time (emulator time 0)
         self._silence_ns = round(cfg.timing.lockstep_wall_timeout_s * 1e9)
         self._last_sync_wall_ns = 0
         self._last_sync_t_ns = 0            # emulator time at the last SYNC
@@ -124,12 +130,22 @@ class CanopenEmulatorNode:
         for slave in self.slaves.values():
             slave.stop()  # from here the rig sends the heartbeats, on emulator time
         self._heartbeat_period_ns = producer_ms * 1_000_000
+        if self.realtime:
+            heartbeat_every = 0  # realtime: on the clock, in on_idle
         return CanopenRig(self.cfg, self.contract, heartbeat_consumer_ms=watch_ms,
                           valve_status_every_n_sync=valve.value(0x1800, 2),
                           heartbeat_every_n_sync=heartbeat_every if heartbeat_every else 1 << 62)
 
-    def handle(self, msg: can.Message) -> None:
-        """One received frame."""
+    def _rig_time_ns(self, wall_ns: int) -> int:
+        """Emulator time of a frame received at ``wall_ns``: realtime the clock since the first
+        SYNC, lockstep the plant time of the last SYNC."""
+        assert self.rig is not None
+        if self.realtime and self._t0_wall_ns is not None:
+            return wall_ns - self._t0_wall_ns
+        return self.rig.t_ns
+
+    def handle(self, msg: can.Message, wall_ns: int | None = None) -> None:
+        """One received frame; ``wall_ns``: when (default: the clock now)."""
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return
         fid = msg.arbitration_id
@@ -141,8 +157,14 @@ class CanopenEmulatorNode:
                     self.ignored_syncs += 1
                     return
                 self.rig = self._build_rig()
-            self._last_sync_wall_ns = self._clock_ns()
-            frames = self.rig.on_sync(self._sync_checker.values[0])
+            now = self._clock_ns() if wall_ns is None else wall_ns
+            self._last_sync_wall_ns = now
+            if self.realtime:
+                if self._t0_wall_ns is None:
+                    self._t0_wall_ns = now
+                frames = self.rig.on_sync(self._sync_checker.values[0], max(now - self._t0_wall_ns, self.rig.t_ns))
+            else:
+                frames = self.rig.on_sync(self._sync_checker.values[0])
             self._last_sync_t_ns = self.rig.t_ns
             frames += self._scenario(self.rig.t_s)
             for frame_id, payload in frames:
@@ -154,7 +176,8 @@ class CanopenEmulatorNode:
         elif fid in self._to_rig and self.rig is not None:
             if fid == self._rpdo_id and "valve" in self._rebooted:
                 return  # a pre-operational device takes no PDO
-            self.rig.on_frame(fid, msg.data, msg.dlc, self.rig.t_ns)
+            self.rig.on_frame(fid, msg.data, msg.dlc,
+                              self._rig_time_ns(self._clock_ns() if wall_ns is None else wall_ns))
 
     @property
     def _rebooted_hb(self) -> set[int]:
@@ -195,13 +218,31 @@ class CanopenEmulatorNode:
         rig = self.rig
         if rig is None:
             return  # before the start the slaves' own (wall-clock) heartbeats run
+        if self.realtime:
+            if self._t0_wall_ns is not None:
+                t_ns = wall_ns - self._t0_wall_ns
+                if t_ns > rig.t_ns:  # never behind the last SYNC (a frame handled late)
+                    self._send_all(rig.check_heartbeat(t_ns))
+            self._idle_heartbeats(wall_ns)
+            return
         silent_ns = wall_ns - self._last_sync_wall_ns
         if silent_ns <= self._silence_ns:
             self._next_idle_heartbeat_ns = 0
             return
-        for frame_id, payload in rig.check_heartbeat(self._last_sync_t_ns + silent_ns):
+        self._send_all(rig.check_heartbeat(self._last_sync_t_ns + silent_ns))
+        self._idle_heartbeats(wall_ns)
+
+    def idle(self, wall_ns: int) -> None:
+        """:meth:`on_idle` (the name :class:`hydrarc.emulator.node.EmulatorNode` has)."""
+        self.on_idle(wall_ns)
+
+    def _send_all(self, frames: list[tuple[int, bytes]]) -> None:
+        for frame_id, payload in frames:
             if frame_id not in self._silent_ids:
                 self._send(frame_id, payload)
+
+    def _idle_heartbeats(self, wall_ns: int) -> None:
+        """The devices' heartbeats every producer period of wall time (0x1017)."""
         if self._heartbeat_period_ns and wall_ns >= self._next_idle_heartbeat_ns:
             self._next_idle_heartbeat_ns = wall_ns + self._heartbeat_period_ns
             self.idle_heartbeats += 1
@@ -218,8 +259,10 @@ class CanopenEmulatorNode:
     def run(self, should_stop: Callable[[], bool]) -> None:
         """Serve the bus until ``should_stop()``, then the frames already received (the daemon's
         last RPDO and SYNC of its shutdown, when both stop together)."""
+        # realtime: the valve's heartbeat consumer is checked at least every 5 ms on a silent bus
+        timeout_s = 0.005 if self.realtime else 0.05
         while not should_stop():
-            msg = self.bus.recv(0.05)
+            msg = self.bus.recv(timeout_s)
             if msg is not None:
                 self.handle(msg)
             self.on_idle(self._clock_ns())

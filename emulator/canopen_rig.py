@@ -4,9 +4,11 @@
 does per SYNC for the native contract, with the same plant model, sensors and scenario
 (``emulator/plant``, ``sensors.py``, ``scenario.py``): only the edges differ.
 
-Per SYNC (:meth:`CanopenRig.on_sync`, lockstep: one period of plant time per SYNC):
+Per SYNC (:meth:`CanopenRig.on_sync`; lockstep: one period of plant time per SYNC; realtime:
+to the SYNC's receive time on the emulator's clock, so a slot the daemon skipped is plant time
+that passed on the input in effect, as on a rig):
 
-1. the plant runs the period on the input in effect,
+1. the plant runs to the SYNC on the input in effect,
 2. the RPDO latched since the last SYNC takes effect (CiA 301 synchronous RPDO): its control
    word steps the CiA 408 state machine (:class:`hydrarc.emulator.cia408.Cia408Valve`), whose
    state decides the plant input: ACTIVE -- the bus spool setpoint; HOLD -- the hold setpoint;
@@ -21,8 +23,8 @@ so a setpoint of ``s`` percent drives the plant as the current ``s / 100 * i_max
 spool servo of a CiA 408 valve: the plant's valve dynamics are unchanged); the actual value is
 the sampled spool position over the rated stroke.
 
-The frames are ``(frame_id, payload)`` from the ``canopen-rig.dbc`` codecs; the bus shell (not
-built yet) sends them.
+The frames are ``(frame_id, payload)`` from the ``canopen-rig.dbc`` codecs; the bus shell
+(:class:`hydrarc.emulator.canopen_node.CanopenEmulatorNode`) sends them.
 """
 
 from __future__ import annotations
@@ -140,12 +142,17 @@ class CanopenRig:
 
     # -- one SYNC -------------------------------------------------------------------------------
 
-    def on_sync(self, sync_counter: int) -> list[tuple[int, bytes]]:  # noqa: ARG002 (the bus shell checks it)
-        """Advance one period (not at the first SYNC), apply the latched RPDO, sample; the frames to send.
+    def on_sync(self, sync_counter: int, t_ns: int | None = None) -> list[tuple[int, bytes]]:  # noqa: ARG002
+        """Advance the plant, apply the latched RPDO, sample; the frames to send.
 
         ``sync_counter`` is the SYNC's counter, already checked by the caller (``PdoChecker``).
+        ``t_ns`` None (lockstep): one period, none at the first SYNC; else (realtime) to ``t_ns``,
+        the SYNC's receive time on the emulator's clock [ns] (never backwards).
         """
-        if self._first_sync:
+        if t_ns is not None:
+            self._first_sync = False
+            self._advance(t_ns)
+        elif self._first_sync:
             self._first_sync = False
         else:
             self._advance(self.t_ns + self.period_ns)

@@ -71,7 +71,7 @@ class CanopenNodeIds:
 class EmulatorDevicesSection:
     """``devices:`` -- which devices the emulator plays: ``hydrarc`` (the native contract of
     ``dbc/hydrarc.dbc``) or ``canopen`` (a CiA 408 valve, CiA 406 encoder and CiA 404 pressure
-    transducer as CANopen slaves, ``dbc/canopen-rig.dbc``; lockstep timing only)."""
+    transducer as CANopen slaves, ``dbc/canopen-rig.dbc``)."""
 
     profile: Literal["hydrarc", "canopen"] = "hydrarc"
     canopen: CanopenNodeIds = CanopenNodeIds()
@@ -95,10 +95,6 @@ class EmulatorConfig:
 
     def __post_init__(self) -> None:
         if self.devices.profile == "canopen":
-            if self.timing.mode != "lockstep":
-                # the emulated CANopen devices advance the plant one period per SYNC (docs/canopen.md)
-                raise ValueError(f"devices.profile: canopen runs with timing.mode lockstep only, "
-                                 f"got {self.timing.mode}")
             self.devices.canopen.devices_config()  # distinct node IDs
         if self.timing.command_delay_s and self.valve_driver.apply_mode == "on-sync":
             raise ValueError(f"timing.command_delay_s: must be 0 with valve_driver.apply_mode on-sync (a command "

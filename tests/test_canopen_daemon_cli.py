@@ -125,7 +125,7 @@ def test_an_sdo_abort_at_start_up_is_one_line_exit_1_and_no_sync(tmp_path, emula
 
 @pytest.mark.parametrize(("extra", "timing", "message"), [
     ("    valve_node_id: 17\n", "lockstep", "devices: VALVE_RPDO1 has COB-ID 0x211"),
-    ("", "realtime", "devices.profile: canopen runs with loop.timing lockstep only so far"),
+    ("    valve_node_id: 1\n", "realtime", "devices: node IDs must differ"),
     ("    bogus: 1\n", "lockstep", "devices.canopen.bogus: unknown key"),
 ])
 def test_bad_devices_config_is_one_line_exit_2(tmp_path, capsys, extra, timing, message):

@@ -56,7 +56,8 @@ def emulator_process_shell():
 
     def start():
         channel = f"test-canopen-emu-{next(_channels)}"
-        cfg = load_emulator_config("config/emulator-canopen.yaml", interface="virtual", channel=channel)
+        cfg = load_emulator_config("config/emulator-canopen.yaml", interface="virtual", channel=channel,
+                                   timing="lockstep")
         stop = threading.Event()
         result: dict = {}
 
@@ -88,7 +89,7 @@ def test_the_shipped_canopen_configs_run_the_sine_through_the_emulators_process_
 
     channel, thread, stop, result = emulator_process_shell()
     daemon_yaml = _yaml(tmp_path, "daemon.yaml", "config/daemon-canopen.yaml", {
-        "loop": {"sensor_timeout_s": 30.0},
+        "loop": {"timing": "lockstep", "sensor_timeout_s": 30.0},
         "supervisor": {"auto_enable": True},
         # ceilings, not timings: only a stalled machine could miss one
         "devices": {"canopen": {"sdo_timeout_s": 10.0, "operational_timeout_s": 30.0}},
@@ -113,7 +114,7 @@ def test_the_shipped_canopen_configs_run_the_sine_through_the_emulators_process_
 
 
 @pytest.mark.parametrize(("overrides", "message"), [
-    ({"timing": {"mode": "realtime"}}, "devices.profile: canopen runs with timing.mode lockstep only, got realtime"),
+    ({"timing": {"mode": "free-running"}}, "timing.mode"),
     ({"devices": {"canopen": {"valve_node_id": 32}}}, "devices: node IDs must differ"),
     ({"devices": {"canopen": {"valve_node_id": 17}}}, "devices: VALVE_RPDO1 has COB-ID 0x211"),
     ({"devices": {"canopen": {"heartbeat_producer_ms": 100}}}, "devices.canopen.heartbeat_producer_ms: unknown key"),
@@ -140,7 +141,8 @@ def test_a_silent_bus_runs_the_valves_heartbeat_consumer_and_the_heartbeats_on_t
     the valve's consumer time (250 ms after the daemon's last heartbeat, on the wall clock from
     the last SYNC) -> FAULT_DISABLED and EMCY 0x8130, and heartbeats every 0x1017 of wall time."""
     channel = f"test-canopen-idle-{next(_channels)}"
-    cfg = load_emulator_config("config/emulator-canopen.yaml", interface="virtual", channel=channel)
+    cfg = load_emulator_config("config/emulator-canopen.yaml", interface="virtual", channel=channel,
+                               timing="lockstep")
     cfg = dataclasses.replace(cfg, timing=dataclasses.replace(cfg.timing, lockstep_wall_timeout_s=0.25))
     net = canopen.Network()
     net.connect(interface="virtual", channel=channel, receive_own_messages=False)

@@ -59,14 +59,14 @@ def start_canopen_rig(workdir):
     workdir.mkdir(parents=True, exist_ok=True)
     daemon_yaml = _write(workdir, "daemon.yaml", "daemon-canopen.yaml", {
         "bus": {"interface": "socketcan", "channel": h.CHANNEL},
-        "loop": {"sensor_timeout_s": h.wall(h.DAEMON_SENSOR_TIMEOUT_S)},
+        "loop": {"timing": "lockstep", "sensor_timeout_s": h.wall(h.DAEMON_SENSOR_TIMEOUT_S)},
         "supervisor": {"auto_enable": True},
         "devices": {"canopen": {"sdo_timeout_s": min(10.0, h.wall(0.5)),
                                 "operational_timeout_s": min(60.0, h.wall(2.0))}},
     })
     emulator_yaml = _write(workdir, "emulator.yaml", "emulator-canopen.yaml", h._merge(IDEAL_SENSORS, {
         "bus": {"interface": "socketcan", "channel": h.CHANNEL},
-        "timing": {"lockstep_wall_timeout_s": h.wall(h.EMULATOR_BUS_SILENCE_S)},
+        "timing": {"mode": "lockstep", "lockstep_wall_timeout_s": h.wall(h.EMULATOR_BUS_SILENCE_S)},
     }))
     log_path = workdir / "run.log"
     dump = h.Candump(workdir, log_path).start()

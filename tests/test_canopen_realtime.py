@@ -1,0 +1,175 @@
+"""The realtime loop over the CANopen profile, on a simulated clock (pure function of a seed).
+
+The real :class:`DaemonLoop` in ``realtime`` timing with a :class:`CanopenCycle`, and the real
+:class:`CanopenEmulatorNode` in ``realtime`` mode (plant to each SYNC's receive time, the valve's
+heartbeat consumer on the clock, heartbeats every 0x1017), joined by
+:class:`hydrarc.tools.simclock.World`: a discrete-event bus with drawn arrival delays, compute
+times and stalls. No wall clock, no scheduling: what is asserted is what the loop does with a
+given timing, not how fast this machine is. The devices are set up as the start-up leaves them
+(its SDOs and NMT start are tested in tests/test_canopen_startup.py and on vcan0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import pytest
+
+from hydrarc.canbus import BusConfig
+from hydrarc.canopen_devices import CanopenDevicesConfig
+from hydrarc.daemon.canopen_cycle import CanopenCycle
+from hydrarc.daemon.config import load_daemon_config
+from hydrarc.daemon.loop import DaemonLoop
+from hydrarc.daemon.service import Notifier
+from hydrarc.dbc import Cia408State, load_canopen_contract
+from hydrarc.emulator.canopen_node import CanopenEmulatorNode
+from hydrarc.emulator.cia408 import EMCY_HEARTBEAT
+from hydrarc.emulator.config import load_emulator_config
+from hydrarc.tools.simclock import MS, SimBus, TimingModel, World
+
+canopen = pytest.importorskip("canopen")
+
+CONTRACT = load_canopen_contract()
+IDEAL = TimingModel(arrival_scale=0.0, compute=False, stall_rate=0.0)
+_channels = itertools.count()
+
+
+class Run:
+    """Daemon and emulated CANopen rig on one simulated clock."""
+
+    def __init__(self, model: TimingModel, seed: int, *, trajectory: str = "sine") -> None:
+        m = CONTRACT.message
+        dcfg = load_daemon_config("config/daemon-canopen.yaml")
+        dcfg = dataclasses.replace(
+            dcfg, loop=dataclasses.replace(dcfg.loop, timing="realtime"),
+            supervisor=dataclasses.replace(dcfg.supervisor, auto_enable=True),
+            trajectory=dataclasses.replace(dcfg.trajectory, name=trajectory),
+            bus=BusConfig(interface="virtual", channel="unused"))
+        ecfg = load_emulator_config("config/emulator-canopen.yaml", interface="virtual", channel="unused",
+                                    timing="realtime")
+        self.devices: CanopenDevicesConfig = dcfg.devices.canopen
+        self.world = world = World(model, seed, m("SYNC").frame_id,
+                                   {m("SYNC").frame_id, m("VALVE_RPDO1").frame_id, m("HB_HYDRARCD").frame_id})
+        # the slaves' SDO/NMT side on a channel of its own: set as the start-up leaves them
+        self.net = canopen.Network()
+        self.net.connect(interface="virtual", channel=f"test-canopen-rt-{next(_channels)}",
+                         receive_own_messages=False)
+        node = CanopenEmulatorNode(ecfg, SimBus(world, "node"), self.net, CONTRACT,
+                                   ecfg.devices.canopen.devices_config(), clock_ns=world.node_clock)
+        d = self.devices
+        valve = node.slaves["valve"]
+        valve.node.set_data(0x1016, 1, (d.daemon_node_id << 16 | d.valve_heartbeat_consumer_ms).to_bytes(4, "little"))
+        valve.node.set_data(0x1800, 2, d.valve_status_every_n_sync.to_bytes(1, "little"))
+        for slave in node.slaves.values():
+            slave.node.set_data(0x1017, 0, d.heartbeat_producer_ms.to_bytes(2, "little"))
+            slave.node.nmt.state = "OPERATIONAL"
+        world.node = self.node = node
+        self.core = core = CanopenCycle(dcfg, CONTRACT, d)
+        core.warm_up()
+        inner = core.compute
+
+        def compute(t_s, now_ns, horizon_s=None):  # the core's work, then the drawn compute time
+            out = inner(t_s, now_ns, horizon_s)
+            world._advance(world.now_ns + world.compute_ns())  # noqa: SLF001
+            return out
+
+        core.compute = compute  # type: ignore[method-assign]
+        lp = dcfg.loop
+        self.loop = DaemonLoop(core, SimBus(world, "daemon"), Notifier(None), timing="realtime",
+                               sensor_timeout_s=lp.sensor_timeout_s, sample_window_s=lp.sample_window_s,
+                               spin_s=lp.spin_s, watchdog_s=lp.watchdog_s, command_guard_s=lp.command_guard_s,
+                               max_start_late_s=lp.max_start_late_s, clock_ns=world.daemon_clock)
+
+    def close(self) -> None:
+        self.node.stop()
+        self.net.disconnect()
+
+
+@pytest.fixture()
+def run_factory():
+    runs: list[Run] = []
+
+    def make(*args, **kwargs) -> Run:
+        r = Run(*args, **kwargs)
+        runs.append(r)
+        return r
+
+    yield make
+    for r in runs:
+        r.close()
+
+
+def test_ideal_timing_tracks_as_the_lockstep_run(run_factory):
+    """No delays: every slot a SYNC, every answer in its window, the paper's sine tracked as in
+    lockstep (tests/test_canopen_inprocess.py; the same law, plant and one-period delay)."""
+    r = run_factory(IDEAL, 0)
+    result = r.loop.run(1500)
+    s = r.core.summary()
+    assert result.reason == "duration" and result.cycles == 1500
+    assert s["state"] == "TRACKING" and s["fault"] == "NONE" and s["device_faults"] == {}
+    assert s["rejected"] == {} and s["late_frames"] == 0 and s["held_cycles"] == 0
+    assert r.loop.timing.skipped_cycles == 0 and r.core.withheld_commands == 0
+    assert s["max_abs_error_m"] < 4e-5                     # lockstep: 3.25e-5 m over the first second
+    # the rig ran on the clock: 1500 SYNCs, a period apart, the shutdown's SYNC one more
+    assert r.node.rig.cycles == 1501
+    assert abs(r.node.rig.t_ns - 1500 * MS) < MS
+    assert r.node.rig.valve_state == Cia408State.DISABLED  # the shutdown's RPDO took effect
+    # heartbeats on the clock both ways: the valve never missed the daemon's
+    assert r.node.rig.valve.fault_code == 0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_drawn_delays_compute_times_and_stalls_keep_tracking(run_factory, seed):
+    """The delays of this machine's realtime measurements (tools/simclock.py), stalls of 1-3 ms
+    at 1e-3 per cycle: skipped slots, late samples and withheld commands happen, and the loop
+    keeps tracking: no device fault (the heartbeat times are 100 ms and more), error within 2x
+    the ideal run's."""
+    ideal = run_factory(IDEAL, 0)
+    ideal.loop.run(2000)
+    r = run_factory(TimingModel(stall_rate=1e-2), seed)      # ten times the measured stall rate
+    result = r.loop.run(2000)
+    s = r.core.summary()
+    assert result.reason == "duration"
+    assert s["state"] == "TRACKING" and s["fault"] == "NONE" and s["device_faults"] == {}, s
+    assert r.world.stalls > 0 and r.loop.timing.skipped_cycles > 0     # the model did bite
+    assert s["rejected"] == {}
+    assert s["max_abs_error_m"] <= 2.0 * ideal.core.summary()["max_abs_error_m"]
+    # the skipped slots were plant time too: the rig's clock is the loop's
+    assert abs(r.node.rig.t_ns - (result.cycles + r.loop.timing.skipped_cycles) * MS) < 3 * MS
+
+
+def test_a_daemon_that_stops_dead_the_valves_heartbeat_consumer_trips_on_the_clock(run_factory):
+    """The loop ends without its shutdown frames (killed): no SYNC, no RPDO, no heartbeat. The
+    valve's consumer (250 ms) trips on the realtime clock: EMCY 0x8130, FAULT_DISABLED, null
+    spool; the devices keep their heartbeats every 100 ms."""
+    r = run_factory(IDEAL, 0)
+    r.loop._shutdown = lambda reason: None  # noqa: SLF001 -- the kill: nothing more is sent
+    r.loop.run(500)
+    rig = r.node.rig
+    assert rig.valve_state == Cia408State.ACTIVE
+    last_hb_ns = rig.valve.last_heartbeat_ns
+    assert last_hb_ns is not None
+    sent: list[tuple[int, int]] = []
+    send = r.node._send  # noqa: SLF001
+
+    def record(frame_id, payload):
+        sent.append((r.world.now_ns, frame_id))
+        send(frame_id, payload)
+
+    r.node._send = record  # noqa: SLF001
+    t_start = r.world.now_ns
+    for _ in range(400):                                       # 400 ms of silence, the node idling
+        r.world._advance(r.world.now_ns + MS)  # noqa: SLF001
+    emcy_id = CONTRACT.message("EMCY_VALVE").frame_id
+    emcy_t = [t for t, fid in sent if fid == emcy_id]
+    assert len(emcy_t) == 1 and rig.valve.fault_code == EMCY_HEARTBEAT
+    t0 = r.node._t0_wall_ns  # noqa: SLF001
+    # within a millisecond (the node's idle step) after the consumer time since the last heartbeat
+    consumer_ns = r.devices.valve_heartbeat_consumer_ms * MS
+    assert last_hb_ns + consumer_ns < emcy_t[0] - t0 <= last_hb_ns + consumer_ns + 2 * MS
+    assert rig.valve_state == Cia408State.FAULT_DISABLED and rig.plant_input_a == 0.0
+    hb_id = CONTRACT.message("HB_VALVE").frame_id
+    hb_t = [t for t, fid in sent if fid == hb_id]
+    assert len(hb_t) == 4 and all(99 * MS <= b - a <= 101 * MS for a, b in itertools.pairwise(hb_t))
+    assert t_start <= hb_t[0]
