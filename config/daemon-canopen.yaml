@@ -33,5 +33,8 @@ devices:                        # docs/canopen.md
     sdo_timeout_s: 0.5          # SDO answer timeout at start-up
     operational_timeout_s: 1.0  # after NMT start: heartbeats OPERATIONAL within this (>= 3 heartbeat periods)
     valve_rated_stroke_m: 0.00324      # spool at 100 % setpoint (0x6311 = 16384)
+    valve_eds: null             # the vendor's EDS file of each device (relative: to this file); null: the
+    encoder_eds: null           # packaged ones in dbc/eds/ (the emulated devices'). Checked at start-up:
+    pressure_eds: null          # every object the start-up writes or the PDOs map must be in it (exit 2)
 
 log_level: info                 # debug | info | warning | error

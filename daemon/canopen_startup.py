@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from hydrarc.canopen_devices import DEVICE_EDS, CanopenDevicesConfig, SdoWrite, startup_plan
+from hydrarc.canopen_devices import CanopenDevicesConfig, SdoWrite, startup_plan
 
 __all__ = ["StartupError", "StartupReport", "configure_devices", "abort_text"]
 
@@ -86,7 +86,7 @@ def configure_devices(network: canopen.Network, cfg: CanopenDevicesConfig) -> St
     nodes: dict[str, canopen.RemoteNode] = {}
     for device in ("valve", "encoder", "pressure"):
         node_id = cfg.node_id(device)
-        node = canopen.RemoteNode(node_id, canopen.import_od(str(DEVICE_EDS[device]), node_id))
+        node = canopen.RemoteNode(node_id, canopen.import_od(str(cfg.eds_path(device)), node_id))
         node.sdo.RESPONSE_TIMEOUT = cfg.sdo_timeout_s
         network.add_node(node)
         nodes[device] = node

@@ -129,13 +129,14 @@ def _main(argv: Sequence[str] | None) -> int:
             gid, group_name = resolve_group(cfg.control.group)
             policy = AccessPolicy(daemon_uid=os.geteuid(), group_gid=gid, group_name=group_name)
         if cfg.devices.profile == "canopen":
-            from hydrarc.canopen_devices import check_against_contract
+            from hydrarc.canopen_devices import check_against_contract, check_eds
             from hydrarc.daemon.canopen_cycle import CanopenCycle
             from hydrarc.dbc.contract import load_canopen_contract
 
             contract = load_canopen_contract(resolve_dbc_path(cfg, args.config))
             try:
                 check_against_contract(cfg.devices.canopen, contract)
+                check_eds(cfg.devices.canopen)  # a vendor's EDS must hold what the start-up writes
             except ConfigError as exc:
                 raise ConfigError(f"{args.config}: {exc}") from None
             core: ControlCycle = CanopenCycle(cfg, contract, cfg.devices.canopen, operator_key=key,

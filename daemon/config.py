@@ -343,7 +343,26 @@ def load_daemon_config(path: str | Path | None, overrides: Overrides | None = No
                                                            else "bus.interface")
     _check_interface(cfg.bus.interface, where)
     resolve_dbc_path(cfg, path)
-    return cfg
+    return _resolve_eds_paths(cfg, path)
+
+
+def _resolve_eds_paths(cfg: DaemonConfig, config_path: str | Path | None) -> DaemonConfig:
+    """``devices.canopen.<device>_eds`` relative to the config file's folder, made absolute; a
+    file that does not exist is a :class:`ConfigError` naming the key."""
+    canopen_cfg = cfg.devices.canopen
+    changes: dict[str, Any] = {}
+    for device in ("valve", "encoder", "pressure"):
+        key = f"{device}_eds"
+        try:
+            resolved = resolve_config_file(getattr(canopen_cfg, key), config_path, f"devices.canopen.{key}")
+        except ConfigError as exc:
+            raise ConfigError(f"{config_path}: {exc}" if config_path is not None else str(exc)) from None
+        if resolved is not None:
+            changes[key] = str(resolved.resolve())
+    if not changes:
+        return cfg
+    return dataclasses.replace(cfg, devices=dataclasses.replace(
+        cfg.devices, canopen=dataclasses.replace(canopen_cfg, **changes)))
 
 
 def _check_interface(interface: str, where: str) -> None:

@@ -27,7 +27,7 @@ from hydrarc.config import ConfigError, spec
 
 __all__ = [
     "EDS_DIR", "DEVICE_EDS", "CanopenDevicesConfig", "PdoSpec", "SdoWrite", "device_pdos",
-    "startup_plan", "check_against_contract", "COB_ID_INVALID", "SpoolScaling",
+    "startup_plan", "check_against_contract", "COB_ID_INVALID", "SpoolScaling", "check_eds", "DEVICES",
 ]
 
 EDS_DIR: Path = Path(str(resources.files("hydrarc.dbc").joinpath("eds")))
@@ -38,6 +38,7 @@ DEVICE_EDS: dict[str, Path] = {
     "pressure": EDS_DIR / "pressure-cia404.eds",
 }
 COB_ID_INVALID = 1 << 31  #: PDO COB-ID bit 31: the PDO does not exist (CiA 301)
+DEVICES = ("valve", "encoder", "pressure")
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,11 @@ class CanopenDevicesConfig:
     valve_rated_stroke_m: float = spec(
         3.24e-3, gt=0.0, le=0.05,
         doc="spool stroke at 100 % setpoint (0x6311 = 16384) [m]; the emulated valve's: Kv 0.0324 m/A x 0.1 A")
+    #: the device's EDS file (the vendor's, to bind a real device; relative: to the config file);
+    #: null: the packaged one of the emulated device (dbc/eds/)
+    valve_eds: str | None = None
+    encoder_eds: str | None = None
+    pressure_eds: str | None = None
 
     def __post_init__(self) -> None:
         ids = {"daemon_node_id": self.daemon_node_id, "valve_node_id": self.valve_node_id,
@@ -72,6 +78,11 @@ class CanopenDevicesConfig:
         if self.valve_heartbeat_consumer_ms <= self.heartbeat_producer_ms:
             raise ConfigError("devices.valve_heartbeat_consumer_ms: must exceed heartbeat_producer_ms "
                               f"({self.valve_heartbeat_consumer_ms} <= {self.heartbeat_producer_ms})")
+
+    def eds_path(self, device: str) -> Path:
+        """The EDS file of ``device`` (valve, encoder, pressure): the configured one or the packaged."""
+        configured = {"valve": self.valve_eds, "encoder": self.encoder_eds, "pressure": self.pressure_eds}[device]
+        return Path(configured) if configured is not None else DEVICE_EDS[device]
 
     def node_id(self, device: str) -> int:
         """Node ID of ``device`` (valve, encoder, pressure)."""
@@ -217,3 +228,34 @@ class SpoolScaling:
     def current_a_from_percent(self, percent: float) -> float:
         """The current that gives the spool position of setpoint ``percent``."""
         return self.spool_m_from_percent(percent) / self.valve_gain_m_per_a
+
+
+def check_eds(cfg: CanopenDevicesConfig) -> None:
+    """ConfigError (one line) unless each device's EDS parses and holds every object the
+    start-up writes (:func:`startup_plan`) and every object its PDOs map, with the mapped length:
+    a vendor's EDS that lacks one is refused before the bus is touched."""
+    import canopen
+
+    plan = startup_plan(cfg)
+    pdos = device_pdos(cfg)
+    for device in DEVICES:
+        path = cfg.eds_path(device)
+        key = f"devices.canopen.{device}_eds"
+        try:
+            od = canopen.import_od(str(path), cfg.node_id(device))
+        except Exception as exc:  # the parser raises anything from KeyError to ValueError on a bad file
+            raise ConfigError(f"{key}: {path}: not a readable EDS ({type(exc).__name__}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else 'no detail'})") from None
+        needed: list[tuple[int, int, int | None, str]] = [
+            (w.index, w.subindex, None, w.what) for w in plan if w.device == device]
+        needed += [(index, sub, bits, f"mapped into {pdo.message}") for pdo in pdos if pdo.device == device
+                   for index, sub, bits in pdo.mapping]
+        for index, sub, bits, what in needed:
+            try:
+                obj = od[index]
+                var = obj if isinstance(obj, canopen.objectdictionary.ODVariable) else obj[sub]
+            except (KeyError, TypeError):
+                raise ConfigError(f"{key}: {path}: has no object 0x{index:04X}:{sub:02X} ({what})") from None
+            if bits is not None and len(var) != bits:
+                raise ConfigError(f"{key}: {path}: object 0x{index:04X}:{sub:02X} is {len(var)} bit, "
+                                  f"the PDO maps {bits} bit ({what})")

@@ -133,3 +133,51 @@ def test_bad_devices_config_is_one_line_exit_2(tmp_path, capsys, extra, timing, 
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count("\n") == 1 and err.startswith("hydrarcd: ") and message in err, err
+
+
+def test_a_vendors_eds_by_config_is_used_for_the_start_up(tmp_path, emulated_rig, capsys):
+    """devices.canopen.valve_eds (relative to the config file): the start-up's RemoteNode reads
+    the valve's dictionary from that file."""
+    import shutil
+
+    from hydrarc.canopen_devices import DEVICE_EDS
+
+    (tmp_path / "vendor").mkdir()
+    shutil.copy(DEVICE_EDS["valve"], tmp_path / "vendor" / "moog-like.eds")
+    channel, node = emulated_rig()
+    rc = main(["--config", daemon_yaml(tmp_path, "    valve_eds: vendor/moog-like.eds\n"), "--interface", "virtual",
+               "--channel", channel, "--duration", "0.2"])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "CANopen devices configured (35 SDO writes, each read back)" in err
+
+
+def _eds_without(tmp_path, section: str) -> str:
+    """The packaged valve EDS without the object ``section`` (e.g. 6300) and its sub-entries."""
+    from hydrarc.canopen_devices import DEVICE_EDS
+
+    out, skip = [], False
+    for line in DEVICE_EDS["valve"].read_text().splitlines():
+        if line.startswith("["):
+            skip = line[1:].upper().startswith(section.upper())
+        if not skip:
+            out.append(line)
+    path = tmp_path / f"valve-without-{section}.eds"
+    path.write_text("\n".join(out) + "\n")
+    return path.name
+
+
+@pytest.mark.parametrize(("make_eds", "message"), [
+    (lambda tmp: "missing.eds", "devices.canopen.valve_eds: file not found:"),
+    (lambda tmp: _eds_without(tmp, "6300"), "has no object 0x6300:01 (mapped into VALVE_RPDO1)"),
+    (lambda tmp: _eds_without(tmp, "6043"), "has no object 0x6043:00 (control mode)"),
+    (lambda tmp: (tmp / "garbage.eds").write_bytes(b"\x00\xff[[[\n=") and "garbage.eds", "not a readable EDS"),
+])
+def test_a_bad_vendor_eds_is_one_line_exit_2_before_the_bus(tmp_path, capsys, make_eds, message):
+    name = make_eds(tmp_path)
+    rc = main(["--config", daemon_yaml(tmp_path, f"    valve_eds: {name}\n"), "--interface", "virtual",
+               "--channel", "unused"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and err.startswith("hydrarcd: ") and message in err, err
+
