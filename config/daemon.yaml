@@ -121,7 +121,7 @@ operator_can:                   # OPERATOR_CMD frames on the CAN bus (docs/secur
   alarm_clear_s: 60.0           # it clears after this long without a failure
 
 devices:                        # docs/canopen.md
-  profile: hydrarc              # hydrarc: the native E2E contract | canopen: CiA 408/406/404 (lockstep only so far)
+  profile: hydrarc              # hydrarc: the native E2E contract | canopen: CiA 408/406/404 (config/daemon-canopen.yaml)
   canopen:                      # used with profile canopen; the DBC default is then dbc/canopen-rig.dbc
     daemon_node_id: 1           # the daemon's heartbeat 0x700 + id, watched by the valve (0x1016:01)
     valve_node_id: 16           # CiA 408 servovalve; COB-IDs must match the DBC (checked, exit 2)
@@ -136,5 +136,8 @@ devices:                        # docs/canopen.md
     sdo_timeout_s: 0.5          # SDO answer timeout at start-up
     operational_timeout_s: 1.0  # after NMT start: heartbeats OPERATIONAL within this (>= 3 heartbeat periods)
     valve_rated_stroke_m: 0.00324      # spool at 100 % setpoint (0x6311 = 16384)
+    valve_eds: null             # the vendor's EDS file of each device (relative: to this file); null: the
+    encoder_eds: null           # packaged ones in dbc/eds/ (the emulated devices'). Checked at start-up:
+    pressure_eds: null          # every object the start-up writes or the PDOs map must be in it (exit 2)
 
 log_level: info                 # debug | info | warning | error

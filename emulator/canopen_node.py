@@ -10,11 +10,22 @@
   the valve's heartbeat consumer time 0x1016:01 (node and time), its TPDO1 transmission type
   0x1800:02 and the producer heartbeat time 0x1017 -- so that the emulated devices behave as
   configured, not as assumed. From then on the slaves' own heartbeat timers (wall clock) are
-  stopped: the rig sends the heartbeats on emulator time, one period of plant time per SYNC
-  (lockstep).
+  stopped: the node sends the heartbeats -- lockstep with every n-th SYNC (one period of plant
+  time per SYNC), realtime every producer period (0x1017) of the emulator's clock.
+
+Timing (``timing.mode``): lockstep -- one period of plant time per SYNC; realtime -- emulator
+time is the clock since the first SYNC, the plant runs to each SYNC's receive time, the valve's
+heartbeat consumer runs on that clock all the time.
 
 Before the rig exists (devices not OPERATIONAL) a SYNC is ignored, as a CANopen device sends no
 PDO outside OPERATIONAL.
+
+A silent bus (lockstep): a device's own timers do not stop with its master. When no SYNC has
+come for ``timing.lockstep_wall_timeout_s`` of wall clock (the daemon killed, its bus gone),
+emulator time runs on the wall clock from the last SYNC on: the valve's heartbeat consumer
+(0x1016:01) reaches its fault reaction -- FAULT_DISABLED, null spool, EMCY 0x8130 -- and the
+devices send their heartbeats every producer period (0x1017) of wall time
+(:meth:`CanopenEmulatorNode.on_idle`). The next SYNC returns to lockstep.
 
 Scenario (``scenario.device_faults``, ``scenario.sdo_aborts`` of the emulator config): the device
 faults -- from ``at_s`` of emulator time a device stops its heartbeat, sends an EMCY, or boots up
@@ -24,13 +35,14 @@ a bus); an SDO abort makes the slave refuse every write of one object at start-u
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping
 
 import can
 import canopen
 
 from hydrarc.canopen_devices import CanopenDevicesConfig
-from hydrarc.dbc import ACCEPTED, Contract, PdoChecker
+from hydrarc.dbc import ACCEPTED, Contract, NmtState, PdoChecker
 
 from .canopen_rig import CanopenRig
 from .canopen_slaves import EmulatedSlave
@@ -58,12 +70,24 @@ class CanopenEmulatorNode:
         Node IDs of the slaves.
     refuse : device -> {(index, subindex): abort code}
         SDO writes a slave refuses (fault injection at start-up).
+    clock_ns : callable
+        Monotonic wall clock [ns] for the silent-bus timers (``time.monotonic_ns``); injectable.
     """
 
     def __init__(self, cfg: EmulatorConfig, bus: can.BusABC, network: canopen.Network, contract: Contract,
                  devices: CanopenDevicesConfig,
-                 refuse: Mapping[str, Mapping[tuple[int, int], int]] | None = None) -> None:
+                 refuse: Mapping[str, Mapping[tuple[int, int], int]] | None = None,
+                 clock_ns: Callable[[], int] = time.monotonic_ns) -> None:
         self.cfg = cfg
+        self.realtime = cfg.timing.mode == "realtime"
+        self._clock_ns = clock_ns
+        self._t0_wall_ns: int | None = None   # realtime: the first SYNC's receive time (emulator time 0)
+        self._silence_ns = round(cfg.timing.lockstep_wall_timeout_s * 1e9)
+        self._last_sync_wall_ns = 0
+        self._last_sync_t_ns = 0            # emulator time at the last SYNC
+        self._heartbeat_period_ns = 0       # the devices' 0x1017, read when the rig is built
+        self._next_idle_heartbeat_ns = 0
+        self.idle_heartbeats = 0            # heartbeat rounds sent on the wall clock (silent bus)
         self.bus = bus
         self.contract = contract
         self.devices = devices
@@ -77,6 +101,7 @@ class CanopenEmulatorNode:
         self._sync_id = sync.frame_id
         self._sync_checker = PdoChecker(sync)
         self._to_rig = {contract.message("VALVE_RPDO1").frame_id, contract.message("HB_HYDRARCD").frame_id}
+        self._hb = {d: contract.message(f"HB_{d.upper()}") for d in _DEVICES}  # for the idle heartbeats
         self.rig: CanopenRig | None = None
         self.ignored_syncs = 0
         self.send_errors = 0
@@ -96,12 +121,23 @@ class CanopenEmulatorNode:
         heartbeat_every = max(1, round(producer_ms / period_ms)) if producer_ms else 0
         for slave in self.slaves.values():
             slave.stop()  # from here the rig sends the heartbeats, on emulator time
+        self._heartbeat_period_ns = producer_ms * 1_000_000
+        if self.realtime:
+            heartbeat_every = 0  # realtime: on the clock, in on_idle
         return CanopenRig(self.cfg, self.contract, heartbeat_consumer_ms=watch_ms,
                           valve_status_every_n_sync=valve.value(0x1800, 2),
                           heartbeat_every_n_sync=heartbeat_every if heartbeat_every else 1 << 62)
 
-    def handle(self, msg: can.Message) -> None:
-        """One received frame."""
+    def _rig_time_ns(self, wall_ns: int) -> int:
+        """Emulator time of a frame received at ``wall_ns``: realtime the clock since the first
+        SYNC, lockstep the plant time of the last SYNC."""
+        assert self.rig is not None
+        if self.realtime and self._t0_wall_ns is not None:
+            return wall_ns - self._t0_wall_ns
+        return self.rig.t_ns
+
+    def handle(self, msg: can.Message, wall_ns: int | None = None) -> None:
+        """One received frame; ``wall_ns``: when (default: the clock now)."""
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return
         fid = msg.arbitration_id
@@ -113,10 +149,20 @@ class CanopenEmulatorNode:
                     self.ignored_syncs += 1
                     return
                 self.rig = self._build_rig()
-            for frame_id, payload in self.rig.on_sync(self._sync_checker.values[0]):
+            now = self._clock_ns() if wall_ns is None else wall_ns
+            self._last_sync_wall_ns = now
+            if self.realtime:
+                if self._t0_wall_ns is None:
+                    self._t0_wall_ns = now
+                frames = self.rig.on_sync(self._sync_checker.values[0], max(now - self._t0_wall_ns, self.rig.t_ns))
+            else:
+                frames = self.rig.on_sync(self._sync_checker.values[0])
+            self._last_sync_t_ns = self.rig.t_ns
+            for frame_id, payload in frames:
                 self._send(frame_id, payload)
         elif fid in self._to_rig and self.rig is not None:
-            self.rig.on_frame(fid, msg.data, msg.dlc, self.rig.t_ns)
+            self.rig.on_frame(fid, msg.data, msg.dlc,
+                              self._rig_time_ns(self._clock_ns() if wall_ns is None else wall_ns))
 
     def _send(self, frame_id: int, payload: bytes) -> None:
         try:
@@ -124,12 +170,65 @@ class CanopenEmulatorNode:
         except (can.CanError, OSError):
             self.send_errors += 1
 
+    def on_idle(self, wall_ns: int) -> None:
+        """The silent bus at wall time ``wall_ns``: nothing while a SYNC came within
+        ``timing.lockstep_wall_timeout_s``; then the valve's heartbeat consumer on the wall
+        clock from the last SYNC on (its fault reaction's EMCY) and the devices' heartbeats every
+        producer period of wall time."""
+        rig = self.rig
+        if rig is None:
+            return  # before the start the slaves' own (wall-clock) heartbeats run
+        if self.realtime:
+            if self._t0_wall_ns is not None:
+                t_ns = wall_ns - self._t0_wall_ns
+                if t_ns > rig.t_ns:  # never behind the last SYNC (a frame handled late)
+                    self._send_all(rig.check_heartbeat(t_ns))
+            self._idle_heartbeats(wall_ns)
+            return
+        silent_ns = wall_ns - self._last_sync_wall_ns
+        if silent_ns <= self._silence_ns:
+            self._next_idle_heartbeat_ns = 0
+            return
+        self._send_all(rig.check_heartbeat(self._last_sync_t_ns + silent_ns))
+        self._idle_heartbeats(wall_ns)
+
+    def idle(self, wall_ns: int) -> None:
+        """:meth:`on_idle` (the name :class:`hydrarc.emulator.node.EmulatorNode` has)."""
+        self.on_idle(wall_ns)
+
+    def _send_all(self, frames: list[tuple[int, bytes]]) -> None:
+        for frame_id, payload in frames:
+            self._send(frame_id, payload)
+
+    def _idle_heartbeats(self, wall_ns: int) -> None:
+        """The devices' heartbeats every producer period of wall time (0x1017), as the rig's
+        scenario leaves them (a stopped one left out, a rebooted one PRE-OPERATIONAL)."""
+        rig = self.rig
+        if rig is not None and self._heartbeat_period_ns and wall_ns >= self._next_idle_heartbeat_ns:
+            self._next_idle_heartbeat_ns = wall_ns + self._heartbeat_period_ns
+            self.idle_heartbeats += 1
+            self._send_all(rig.as_sent([(codec.frame_id, codec.encode((int(NmtState.OPERATIONAL),)))
+                                        for codec in self._hb.values()]))
+
+    #: frames already received that :meth:`run` still serves after ``should_stop()`` (a bound:
+    #: a flooded bus must not keep a stopping emulator alive)
+    DRAIN_FRAMES = 1000
+
     def run(self, should_stop: Callable[[], bool]) -> None:
-        """Serve the bus until ``should_stop()``."""
+        """Serve the bus until ``should_stop()``, then the frames already received (the daemon's
+        last RPDO and SYNC of its shutdown, when both stop together)."""
+        # realtime: the valve's heartbeat consumer is checked at least every 5 ms on a silent bus
+        timeout_s = 0.005 if self.realtime else 0.05
         while not should_stop():
-            msg = self.bus.recv(0.05)
+            msg = self.bus.recv(timeout_s)
             if msg is not None:
                 self.handle(msg)
+            self.on_idle(self._clock_ns())
+        for _ in range(self.DRAIN_FRAMES):
+            msg = self.bus.recv(0)
+            if msg is None:
+                break
+            self.handle(msg)
 
     def stop(self) -> None:
         for slave in self.slaves.values():
