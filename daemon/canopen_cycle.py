@@ -8,7 +8,8 @@ estimators, law, supervisor and telemetry -- with only its frame edge replaced
   TPDO1 is expected on every ``devices.valve_status_every_n_sync``-th counter value;
 * ENCODER_TPDO1 and PRESSURE_TPDO1 received in the window after SYNC k are the samples latched at
   SYNC k (a PDO has no counter: its freshness is when it arrives); checked by
-  :class:`hydrarc.dbc.pdo.PdoChecker` (DLC, ranges), a rejection counts as an E2E error;
+  :class:`hydrarc.dbc.pdo.PdoChecker` (DLC, ranges), a rejection counts as an E2E error, and so
+  does a second TPDO of one sensor in one window (one of the two answers another SYNC);
 * VALVE_TPDO1: the CiA 408 state bits of the status word, mapped to the supervisor's
   :class:`ValveState` (ACTIVE -> ENABLED, DISABLED/HOLD -> DISABLED, NOT_READY/INIT -> INIT, the
   fault states -> FAULT), and the actual spool (16384 = 100 % of the rated stroke) in metres for
@@ -226,6 +227,10 @@ class CanopenCycle(ControlCycle):
         if not self._window_open:
             self.late_frames += 1
             return
+        if self._enc_fresh:
+            # a second TPDO in one window: one of the two answers another SYNC (a PDO has no
+            # counter to tell which), so the cycle's sample cannot be trusted -- an E2E error
+            self._e2e_errors += 1
         v = ck.values
         # CiA 406 reports no validity of the speed: it is the device's; a sensor fault comes as EMCY
         self._encoder_sample(v[self._i_enc_pos], v[self._i_enc_vel], True, 0)
@@ -237,6 +242,8 @@ class CanopenCycle(ControlCycle):
         if not self._window_open:
             self.late_frames += 1
             return
+        if self._pres_fresh:
+            self._e2e_errors += 1  # as the encoder's: a second TPDO in one window
         v = ck.values
         self._pressure_sample(v[self._i_p1], v[self._i_p2], v[self._i_ps], 0)
 

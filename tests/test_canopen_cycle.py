@@ -420,3 +420,21 @@ def test_a_bootup_in_the_sync_that_also_carries_the_heartbeats_is_latched_as_boo
     assert mon.first is not None and mon.first.kind.name == "BOOTUP"
     assert mon.last is not None and mon.last.kind.name == "NMT_STATE"   # both in this window
     assert core.in_safe and core.supervisor.fault == FaultCode.DEVICE_BOOTUP
+
+
+def test_a_second_sensor_tpdo_in_one_window_is_an_e2e_error_and_a_run_of_them_goes_safe():
+    """A PDO has no counter: a second ENCODER_TPDO1 (or PRESSURE_TPDO1) in one window means one
+    of the two answers another SYNC (a late one, a duplicate, a forged one), so the window's
+    sample cannot be trusted: each counts into the E2E budget (e2e_budget 10 in 1000 cycles)."""
+    ls = tracking()
+    errors = ls.core._e2e_errors  # noqa: SLF001
+    inject(ls, "ENCODER_TPDO1", (0.0, 0.0))
+    ls.step()
+    assert ls.core._e2e_errors == errors + 1 and ls.core.surplus_frames == 1  # noqa: SLF001
+    inject(ls, "PRESSURE_TPDO1", (5e6, 5e6, 10e6))
+    ls.step()
+    assert ls.core._e2e_errors == errors + 2 and not ls.core.in_safe  # noqa: SLF001
+    for _ in range(9):                      # 11 in the window: over the budget of 10
+        inject(ls, "ENCODER_TPDO1", (0.0, 0.0))
+        ls.step()
+    assert ls.core.in_safe and ls.core.supervisor.fault == FaultCode.E2E_BUDGET
