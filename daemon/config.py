@@ -13,7 +13,8 @@ Sections (every key optional; defaults are the paper's and the DBC's)::
                  keep_theta_hat (keep the estimate across re-enables)
     trajectory:  name (sine | fast-sine | point-to-point | hold), params (TrajectoryParams)
     sensors:     velocity_source (encoder | estimator), max_counter_jump,
-                 velocity (VelocityObserverParams), spool (SpoolEstimatorParams)
+                 velocity (VelocityObserverParams), spool (SpoolEstimatorParams),
+                 frozen_encoder (FrozenEncoderParams: a stuck encoder -> ENCODER_FROZEN)
     supervisor:  hydrarc.daemon.supervisor.SupervisorConfig (timeouts, budget, limits, auto_enable)
     telemetry:   tracking_period_s, theta_period_s, status_period_s, heartbeat_period_s
                  (null = the DBC's GenMsgCycleTime, 0 = off)
@@ -44,6 +45,7 @@ from hydrarc.canopen_devices import CanopenDevicesConfig
 from hydrarc.config import ConfigError, from_mapping, load_yaml, resolve_config_file, spec
 from hydrarc.daemon.control import CONTROLLER_NAMES, ControllerParams
 from hydrarc.daemon.estimation import SpoolEstimatorParams, VelocityObserverParams
+from hydrarc.daemon.plausibility import FrozenEncoderParams
 from hydrarc.daemon.service.rt import RealtimeConfig
 from hydrarc.daemon.supervisor import SupervisorConfig
 from hydrarc.daemon.trajectory import TRAJECTORY_NAMES, TrajectoryParams
@@ -145,6 +147,7 @@ class SensorInputConfig:
     max_counter_jump: int = spec(2, ge=1, le=14, doc="largest accepted alive-counter step (1 = no frame may be lost)")
     velocity: VelocityObserverParams = VelocityObserverParams()
     spool: SpoolEstimatorParams = SpoolEstimatorParams()
+    frozen_encoder: FrozenEncoderParams = FrozenEncoderParams()  #: hydrarc.daemon.plausibility
 
 
 @dataclass(frozen=True)

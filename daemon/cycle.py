@@ -54,6 +54,7 @@ from array import array
 from hydrarc.daemon.config import DaemonConfig
 from hydrarc.daemon.control import make_controller
 from hydrarc.daemon.estimation import SpoolEstimator, VelocityObserver
+from hydrarc.daemon.plausibility import FrozenEncoderCheck
 from hydrarc.daemon.supervisor import NEVER, Supervisor, SupervisorInputs
 from hydrarc.daemon.telemetry import TelemetryFrames, cycles_for_period
 from hydrarc.daemon.trajectory import HoldTarget, InitialisationFilter, PointToPoint, make_desired
@@ -170,6 +171,8 @@ class ControlCycle:
         self._velocity_from_encoder = cfg.sensors.velocity_source == "encoder"
         self.velocity_observer = VelocityObserver(cfg.sensors.velocity)
         self.spool_estimator = SpoolEstimator(cfg.sensors.spool)
+        fe = cfg.sensors.frozen_encoder
+        self.frozen_encoder = FrozenEncoderCheck(fe.cycles, fe.current_fraction * cfg.controller.params.current_limit_a)
         # When the valve applies a command (loop.actuation): at the next SYNC (the law predicts to
         # that instant, the horizon the shell passes) or on receipt, d = delay_compensation_s
         # after its sample. The spool model switches each command at that same instant, so that
@@ -636,8 +639,11 @@ class ControlCycle:
         import gc
 
         cfg = self.cfg
+        # the synthetic devices hold the axis at rest whatever the law does: no frozen-encoder check
         ghost = self._make_ghost(dataclasses.replace(
             cfg, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True),
+            sensors=dataclasses.replace(cfg.sensors, frozen_encoder=dataclasses.replace(
+                cfg.sensors.frozen_encoder, cycles=0)),
             operator_can=dataclasses.replace(cfg.operator_can, mode="plain", key_file=None, key_credential=None,
                                              freshness_file=None)))
         feed, after_compute = self._warm_up_devices(ghost)
@@ -848,6 +854,8 @@ class ControlCycle:
                 self._last_law_a = u_a
                 law_ran = True
                 self.error_m = e = position_m - ref[0]
+                if self.frozen_encoder.update(position_m, acted_a):  # a stuck encoder: SAFE this cycle
+                    sup.trip(FaultCode.ENCODER_FROZEN)
             else:
                 # a lost sample: hold the last command (zero-order hold over the gap) rather than
                 # run the law, and adapt, on stale data; the supervisor bounds the gap
@@ -867,6 +875,7 @@ class ControlCycle:
                     self._final_filled += 1
         else:
             self._engaged = False
+            self.frozen_encoder.reset()
             self.desired_m = position_m
             self.error_m = 0.0
 

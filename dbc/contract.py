@@ -119,6 +119,7 @@ class FaultCode(IntEnum):
     DEVICE_NMT_STATE = 17       #: a CANopen device's heartbeat reports a state other than OPERATIONAL
     DEVICE_EMCY = 18            #: a CANopen device sent an emergency message
     DEVICE_STATUS_FAULT = 19    #: the CiA 408 valve's status word reports a fault state
+    ENCODER_FROZEN = 20         #: the encoder position stood still while the valve was driven (a stuck sensor)
 
 
 class NodeState(IntEnum):

@@ -79,6 +79,8 @@ def make_scenario(rng: random.Random, duration_s: float):
                 causes.append(Cause(f"dropout {sensor}", t, t + length, frozenset({codes, F.E2E_BUDGET})))
             elif kind == "fault_flag":
                 causes.append(Cause(f"fault_flag {sensor}", t, t + length, frozenset({F.SENSOR_FAULT})))
+            elif kind == "stuck" and sensor == "encoder":  # caught by the frozen-encoder check
+                causes.append(Cause(f"{kind} {sensor}", t, t + length, frozenset(LIMITS) | {F.ENCODER_FROZEN}))
             else:
                 causes.append(Cause(f"{kind} {sensor}", t, t + length, frozenset(LIMITS)))
         t += rng.uniform(3.0, 30.0)

@@ -434,7 +434,7 @@ def test_a_second_sensor_tpdo_in_one_window_is_an_e2e_error_and_a_run_of_them_go
     inject(ls, "PRESSURE_TPDO1", (5e6, 5e6, 10e6))
     ls.step()
     assert ls.core._e2e_errors == errors + 2 and not ls.core.in_safe  # noqa: SLF001
-    for _ in range(9):                      # 11 in the window: over the budget of 10
-        inject(ls, "ENCODER_TPDO1", (0.0, 0.0))
+    for i in range(9):                      # 11 in the window: over the budget of 10
+        inject(ls, "ENCODER_TPDO1", (1e-4 * i, 0.0))  # moving: not a frozen encoder
         ls.step()
     assert ls.core.in_safe and ls.core.supervisor.fault == FaultCode.E2E_BUDGET

@@ -58,8 +58,10 @@ def sockdir():
 def rig_core(**supervisor) -> ControlCycle:
     """The rig's config/daemon.yaml (CAN operator frames ignored, no auto-enable)."""
     cfg = load_daemon_config(str(REPO / "config" / "daemon.yaml"))
-    return ControlCycle(dataclasses.replace(cfg, supervisor=dataclasses.replace(cfg.supervisor, **supervisor)),
-                        CONTRACT)
+    # the scripted Rig's position does not follow the valve: no frozen-encoder check
+    sensors = dataclasses.replace(cfg.sensors, frozen_encoder=dataclasses.replace(cfg.sensors.frozen_encoder, cycles=0))
+    return ControlCycle(dataclasses.replace(cfg, supervisor=dataclasses.replace(cfg.supervisor, **supervisor),
+                                            sensors=sensors), CONTRACT)
 
 
 def make_server(path: Path, mode: int = 0o660, group: int | None = OPERATORS_GID) -> ControlServer:

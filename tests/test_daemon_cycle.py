@@ -8,6 +8,7 @@ import math
 import pytest
 
 from hydrarc.daemon.config import DaemonConfig, load_daemon_config
+from hydrarc.daemon.plausibility import FrozenEncoderCheck, FrozenEncoderParams
 from hydrarc.daemon.cycle import ControlCycle
 from hydrarc.dbc.contract import (
     DaemonState,
@@ -29,8 +30,11 @@ def make_core(delay_compensation_s: float | None = None, actuation: str | None =
     given: an on-receipt valve with that delay predicted (the file: on-sync); ``actuation``: the mode."""
     cfg = load_daemon_config("config/daemon.yaml")
     sup = dataclasses.replace(cfg.supervisor, **{"auto_enable": True, **supervisor})
+    # the scripted Rig's position does not follow the valve: no frozen-encoder check (tested
+    # on its own below, and in closed loop in tests/test_fault_matrix.py)
     cfg = dataclasses.replace(cfg, supervisor=sup,
-                              operator_can=dataclasses.replace(cfg.operator_can, mode="plain"))
+                              operator_can=dataclasses.replace(cfg.operator_can, mode="plain"),
+                              sensors=dataclasses.replace(cfg.sensors, frozen_encoder=FrozenEncoderParams(cycles=0)))
     if delay_compensation_s is not None or actuation is not None:
         cfg = dataclasses.replace(
             cfg, loop=dataclasses.replace(cfg.loop, actuation=actuation or "on-receipt"),
@@ -658,3 +662,39 @@ def test_a_sample_is_this_cycles_only_with_this_syncs_counter():
         run_cycle(core, rig, k)
     assert core.stale_frames >= 5 and core.supervisor.state == DaemonState.SAFE
     assert core.supervisor.fault == FaultCode.ENCODER_TIMEOUT
+
+
+# ---------------------------------------------------------------- plausibility: a frozen encoder
+
+def test_frozen_encoder_check_counts_unchanged_samples_under_a_driving_command_only():
+    ck = FrozenEncoderCheck(cycles=3, current_min_a=0.01)
+    assert [ck.update(0.1, 0.02) for _ in range(4)] == [False, False, False, True]  # 1st: no history yet
+    ck.reset()
+    assert [ck.update(0.1, -0.02) for _ in range(4)] == [False, False, False, True]  # either direction
+    ck.reset()
+    assert [ck.update(0.1, 0.0099) for _ in range(10)] == [False] * 10               # not driven
+    ck.reset()
+    out = [ck.update(x, 0.05) for x in (0.1, 0.1, 0.1, 0.1000001, 0.1000001, 0.1000001)]
+    assert out == [False, False, False, False, False, False] and ck.count == 2           # a change restarts
+    assert ck.update(0.1000001, 0.01) is True                                          # exactly the bound
+    never = FrozenEncoderCheck(cycles=0, current_min_a=0.01)
+    assert not any(never.update(0.0, 0.1) for _ in range(100))
+
+
+def test_a_frozen_encoder_position_while_the_law_drives_goes_safe_with_encoder_frozen():
+    """The shipped check (5 samples, 10 % of 0.1 A): the scripted Rig holds the position while
+    the trajectory moves away, the law opens the valve, and the fifth unchanged sample under
+    >= 10 mA trips ENCODER_FROZEN; that cycle's command is the fail-safe."""
+    cfg = load_daemon_config("config/daemon.yaml")
+    assert cfg.sensors.frozen_encoder == FrozenEncoderParams(cycles=5, current_fraction=0.1)
+    cfg = dataclasses.replace(cfg, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True))
+    core, rig = ControlCycle(cfg, CONTRACT), Rig()
+    driven = 0
+    for k in range(400):
+        enable, failsafe, current = run_cycle(core, rig, k)
+        if core.supervisor.state == DaemonState.SAFE:
+            break
+        driven = driven + 1 if abs(core._acting_a) >= 0.01 else 0  # noqa: SLF001 -- what acted next cycle
+    assert core.supervisor.state == DaemonState.SAFE and core.supervisor.fault == FaultCode.ENCODER_FROZEN
+    assert (enable, failsafe, current) == (0, 1, 0.0)
+    assert core.tracking_cycles > 5 and driven <= 5

@@ -89,3 +89,19 @@ def test_the_script_writes_both_tables_between_the_markers(tmp_path, monkeypatch
 def test_runs_below_one_is_one_line():
     with pytest.raises(SystemExit, match="--runs: must be >= 1, got 0"):
         fm.main(["--runs", "0"])
+
+
+def test_a_stuck_encoder_goes_safe_as_encoder_frozen_before_the_axis_runs_away():
+    """Native profile, closed loop: the encoder keeps sending its last position with good frames
+    (scenario ``stuck``). Before the frozen-encoder check the loop drove the valve open until
+    the pressures tripped, 179 cycles and 154 mm later (docs/reliability.md); now a position
+    frozen over ``sensors.frozen_encoder.cycles`` (5) samples under >= 10 % of the current limit
+    is ENCODER_FROZEN."""
+    inj = next(i for i in fm.INJECTIONS if i.name == "encoder stuck")
+    x_ok = fm.reference_positions(1, fm.K_MAX + fm.HORIZON + 1)
+    for k0 in K0S:
+        to_safe, to_failsafe, excursion, fault, _ = fm.run_one(inj, k0, 1, x_ok)
+        where = f"k0 {k0}: SAFE {to_safe}, valve {to_failsafe}, fault {fault}, excursion {excursion}"
+        assert fault == "ENCODER_FROZEN", where
+        assert to_safe is not None and to_safe <= 30 and to_failsafe is not None and to_failsafe <= 30, where
+        assert excursion is not None and excursion < 0.01, where
