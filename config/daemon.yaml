@@ -70,7 +70,7 @@ sensors:
     valve_gain_m_per_a: 0.0324
     valve_tau_s: 0.00636
   frozen_encoder:               # a stuck encoder (good frames, frozen position) -> SAFE, ENCODER_FROZEN:
-    cycles: 5                   # this many fresh samples in a row with the same position ... (0: off)
+    cycles: 6                   # this many fresh samples in a row with the same position ... (0: off)
     current_fraction: 0.1       # ... while the command in effect was >= this fraction of current_limit_a
 
 supervisor:

@@ -667,26 +667,32 @@ def test_a_sample_is_this_cycles_only_with_this_syncs_counter():
 # ---------------------------------------------------------------- plausibility: a frozen encoder
 
 def test_frozen_encoder_check_counts_unchanged_samples_under_a_driving_command_only():
-    ck = FrozenEncoderCheck(cycles=3, current_min_a=0.01)
-    assert [ck.update(0.1, 0.02) for _ in range(4)] == [False, False, False, True]  # 1st: no history yet
+    ck = FrozenEncoderCheck(cycles=4, current_min_a=0.01)
+    assert [ck.update(0.1, 0.02) for _ in range(5)] == [False] * 4 + [True]   # 1st: no history yet
     ck.reset()
-    assert [ck.update(0.1, -0.02) for _ in range(4)] == [False, False, False, True]  # either direction
+    assert [ck.update(0.1, -0.02) for _ in range(5)] == [False] * 4 + [True]  # either direction
     ck.reset()
-    assert [ck.update(0.1, 0.0099) for _ in range(10)] == [False] * 10               # not driven
+    assert not any(ck.update(0.1, 0.0099) for _ in range(10))                 # not driven
     ck.reset()
-    out = [ck.update(x, 0.05) for x in (0.1, 0.1, 0.1, 0.1000001, 0.1000001, 0.1000001)]
-    assert out == [False, False, False, False, False, False] and ck.count == 2           # a change restarts
-    assert ck.update(0.1000001, 0.01) is True                                          # exactly the bound
+    # a command chattering between the limits moves the slow spool by nothing: no fault
+    assert not any(ck.update(0.1, 0.1 if k % 2 else -0.1) for k in range(20))
+    assert ck.count == 19
+    ck.reset()
+    out = [ck.update(x, 0.05) for x in (0.1, 0.1, 0.1, 0.1, 0.1000001, 0.1000001, 0.1000001, 0.1000001)]
+    assert not any(out) and ck.count == 3                                     # a change restarts
+    assert ck.update(0.1000001, 0.01) is True       # mean of 0.05, 0.05, 0.05, 0.01: over the bound
+    edge = FrozenEncoderCheck(cycles=2, current_min_a=0.01)
+    assert [edge.update(0.0, 0.01) for _ in range(3)] == [False, False, True]  # exactly the bound
     never = FrozenEncoderCheck(cycles=0, current_min_a=0.01)
     assert not any(never.update(0.0, 0.1) for _ in range(100))
 
 
 def test_a_frozen_encoder_position_while_the_law_drives_goes_safe_with_encoder_frozen():
-    """The shipped check (5 samples, 10 % of 0.1 A): the scripted Rig holds the position while
-    the trajectory moves away, the law opens the valve, and the fifth unchanged sample under
-    >= 10 mA trips ENCODER_FROZEN; that cycle's command is the fail-safe."""
+    """The shipped check (6 samples, 10 % of 0.1 A): the scripted Rig holds the position while
+    the trajectory moves away, the law opens the valve, and six unchanged samples under an
+    average >= 10 mA trip ENCODER_FROZEN; that cycle's command is the fail-safe."""
     cfg = load_daemon_config("config/daemon.yaml")
-    assert cfg.sensors.frozen_encoder == FrozenEncoderParams(cycles=5, current_fraction=0.1)
+    assert cfg.sensors.frozen_encoder == FrozenEncoderParams(cycles=6, current_fraction=0.1)
     cfg = dataclasses.replace(cfg, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True))
     core, rig = ControlCycle(cfg, CONTRACT), Rig()
     driven = 0
@@ -697,4 +703,4 @@ def test_a_frozen_encoder_position_while_the_law_drives_goes_safe_with_encoder_f
         driven = driven + 1 if abs(core._acting_a) >= 0.01 else 0  # noqa: SLF001 -- what acted next cycle
     assert core.supervisor.state == DaemonState.SAFE and core.supervisor.fault == FaultCode.ENCODER_FROZEN
     assert (enable, failsafe, current) == (0, 1, 0.0)
-    assert core.tracking_cycles > 5 and driven <= 5
+    assert core.tracking_cycles > 6 and driven <= 7

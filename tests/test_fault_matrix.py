@@ -95,8 +95,8 @@ def test_a_stuck_encoder_goes_safe_as_encoder_frozen_before_the_axis_runs_away()
     """Native profile, closed loop: the encoder keeps sending its last position with good frames
     (scenario ``stuck``). Before the frozen-encoder check the loop drove the valve open until
     the pressures tripped, 179 cycles and 154 mm later (docs/reliability.md); now a position
-    frozen over ``sensors.frozen_encoder.cycles`` (5) samples under >= 10 % of the current limit
-    is ENCODER_FROZEN."""
+    frozen over ``sensors.frozen_encoder.cycles`` (6) samples under an average >= 10 % of the
+    current limit is ENCODER_FROZEN."""
     inj = next(i for i in fm.INJECTIONS if i.name == "encoder stuck")
     x_ok = fm.reference_positions(1, fm.K_MAX + fm.HORIZON + 1)
     for k0 in K0S:
