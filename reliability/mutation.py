@@ -121,8 +121,6 @@ def main(argv: list[str] | None = None) -> int:
         # loaded machine); "timeout" = the tests hung on the mutant: both noticed it
         killed = len(counts["killed"]) + len(counts["timeout"]) + len(counts["suspicious"])
         n = killed + len(counts["survived"])
-        total_killed += killed
-        total += n
         survivors = []
         for i in counts["survived"]:
             survivors.append(f"--- mutant {i}\n{mutmut(['show', str(i)], env).stdout}")
@@ -131,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
             rekilled, _, alive = recheck(key, STAGE / f"survivors-{key}.txt", env)
             killed += rekilled
             counts["survived"] = alive
+        total_killed += killed  # (after the re-test: it may have added some)
+        total += n
         if n == 0:
             print(f"mutation: {key}: no mutants run (mutmut said: {run.stdout[-500:]} {run.stderr[-500:]})")
             continue
