@@ -327,3 +327,25 @@ def test_a_sync_before_any_command_leaves_the_driver_in_init():
     d = vd.ValveDriver(ValveDriverConfig(apply_mode="on-sync"))
     d.on_sync(1 * MS)
     assert d.state is ValveState.INIT and d.transitions == 0
+
+
+def test_the_config_is_frozen():
+    """Found by mutation testing: a driver's config cannot change under it."""
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ValveDriverConfig().command_timeout_s = 1.0  # type: ignore[misc]
+
+
+def test_a_timeout_before_the_first_command_took_effect_keeps_init_and_sets_no_bit():
+    """Found by mutation testing: on-sync, a command received but not yet applied (no SYNC since)
+    leaves the driver in INIT; a timeout then is the table's ``(INIT, TIMEOUT) -> INIT`` and
+    latches no cause (``... or old is not FAULT`` had set COMMAND_TIMEOUT in INIT)."""
+    d = vd.ValveDriver(ValveDriverConfig(apply_mode="on-sync"))
+    d.on_command(False, False, 0.0, 0)
+    for expire in (lambda: d.timeout(), lambda: d.poll(20 * MS)):
+        expire()
+        assert (d.state, d.fault_bits, d.transitions) == (ValveState.INIT, 0, 0)
+    d.on_sync(21 * MS)                                # the timed-out command was discarded
+    assert d.state is ValveState.INIT
+    d.on_command(False, False, 0.0, 22 * MS)
+    d.on_sync(23 * MS)
+    assert (d.state, d.fault_bits) == (ValveState.DISABLED, 0)
