@@ -117,21 +117,49 @@ class SupervisorConfig:
     """Supervisor limits and timeouts (``supervisor:`` section of the daemon config). Cycles are
     control periods (1 ms by default)."""
 
-    sensor_timeout_cycles: int = spec(5, ge=1, doc="ENCODER/PRESSURE older than this -> *_TIMEOUT [cycles]")
+    # doc=: help texts that nothing reads or shows (the config reference is this source), hence
+    # "no mutate" on their own lines; the defaults and bounds beside them are tested.
+    sensor_timeout_cycles: int = spec(
+        5, ge=1,
+        doc="ENCODER/PRESSURE older than this -> *_TIMEOUT [cycles]",  # pragma: no mutate
+    )
     valve_status_timeout_cycles: int = spec(
-        20, ge=1, doc="VALVE_STATUS (every 5th cycle) older than this -> VALVE_STATUS_TIMEOUT [cycles]")
-    e2e_window_cycles: int = spec(1000, ge=1, doc="sliding window of the E2E error budget [cycles]")
-    e2e_budget: int = spec(10, ge=0,
-                           doc="E2E errors (rejected + lost frames) allowed in the window; more -> E2E_BUDGET")
+        20, ge=1,
+        doc="VALVE_STATUS (every 5th cycle) older than this -> VALVE_STATUS_TIMEOUT [cycles]",  # pragma: no mutate
+    )
+    e2e_window_cycles: int = spec(
+        1000, ge=1,
+        doc="sliding window of the E2E error budget [cycles]",  # pragma: no mutate
+    )
+    e2e_budget: int = spec(
+        10, ge=0,
+        doc="E2E errors (rejected + lost frames) allowed in the window; more -> E2E_BUDGET",  # pragma: no mutate
+    )
     # |limit| < 1 m: beyond any stroke this axis has, a limit there would silently disarm the check
-    position_min_m: float = spec(-0.17, gt=-1.0, lt=1.0, doc="soft limit: position below -> POSITION_LIMIT [m]")
-    position_max_m: float = spec(0.17, gt=-1.0, lt=1.0, doc="soft limit: position above -> POSITION_LIMIT [m]")
-    pressure_max_pa: float = spec(13.5e6, gt=0.0, doc="P1, P2 or PS above -> PRESSURE_LIMIT [Pa]")
-    supply_min_pa: float = spec(6.0e6, ge=0.0, doc="PS below (supply lost) -> PRESSURE_LIMIT [Pa]")
-    enable_low_cycles: int = spec(3, ge=1,
-                                  doc="commands with Enable 0 before Enable 1 (the driver's rising edge) [cycles]")
-    valve_enable_grace_cycles: int = spec(25, ge=1,
-                                          doc="after Enable 1, the driver must report ENABLED within [cycles]")
+    position_min_m: float = spec(
+        -0.17, gt=-1.0, lt=1.0,
+        doc="soft limit: position below -> POSITION_LIMIT [m]",  # pragma: no mutate
+    )
+    position_max_m: float = spec(
+        0.17, gt=-1.0, lt=1.0,
+        doc="soft limit: position above -> POSITION_LIMIT [m]",  # pragma: no mutate
+    )
+    pressure_max_pa: float = spec(
+        13.5e6, gt=0.0,
+        doc="P1, P2 or PS above -> PRESSURE_LIMIT [Pa]",  # pragma: no mutate
+    )
+    supply_min_pa: float = spec(
+        6.0e6, ge=0.0,
+        doc="PS below (supply lost) -> PRESSURE_LIMIT [Pa]",  # pragma: no mutate
+    )
+    enable_low_cycles: int = spec(
+        3, ge=1,
+        doc="commands with Enable 0 before Enable 1 (the driver's rising edge) [cycles]",  # pragma: no mutate
+    )
+    valve_enable_grace_cycles: int = spec(  # >= 2: it must exceed valve_status_timeout_cycles >= 1
+        25, ge=2,
+        doc="after Enable 1, the driver must report ENABLED within [cycles]",  # pragma: no mutate
+    )
     auto_enable: bool = False  #: READY -> TRACKING without an operator ENABLE (demos, tests)
 
     def __post_init__(self) -> None:

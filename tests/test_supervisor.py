@@ -399,13 +399,161 @@ def test_the_config_defaults_are_the_documented_ones():
             c.valve_enable_grace_cycles, c.auto_enable) == (5, 20, 1000, 10, -0.17, 0.17, 13.5e6, 6.0e6, 3, 25, False)
 
 
-@pytest.mark.parametrize("key, bad, good", [
-    ("sensor_timeout_cycles", 0, 1), ("valve_status_timeout_cycles", 0, 1), ("e2e_window_cycles", 0, 1),
-    ("e2e_budget", -1, 0), ("position_min_m", -1.0, -0.999), ("position_max_m", 1.0, 0.999),
-    ("pressure_max_pa", 0.0, 7.0e6), ("supply_min_pa", -1.0, 0.0), ("enable_low_cycles", 0, 1),
-    ("valve_enable_grace_cycles", 0, 21),
+@pytest.mark.parametrize("key, bad, bound, good, others", [
+    ("sensor_timeout_cycles", 0, ">= 1", 1, {}), ("valve_status_timeout_cycles", 0, ">= 1", 1, {}),
+    ("e2e_window_cycles", 0, ">= 1", 1, {}), ("e2e_budget", -1, ">= 0", 0, {}),
+    ("position_min_m", -1.0, "> -1", -0.999, {}), ("position_max_m", 1.0, "< 1", 0.999, {}),
+    # the other side of each soft limit: its own bound is reported, not the cross-field check
+    ("position_min_m", 1.0, "< 1", 0.169, {}), ("position_max_m", -1.0, "> -1", -0.169, {}),
+    ("pressure_max_pa", 0.0, "> 0", 0.5, {"supply_min_pa": 0.0}), ("supply_min_pa", -1.0, ">= 0", 0.0, {}),
+    ("enable_low_cycles", 0, ">= 1", 1, {}),
+    ("valve_enable_grace_cycles", 1, ">= 2", 2, {"valve_status_timeout_cycles": 1}),
 ])
-def test_the_config_bounds(key, bad, good):
-    with pytest.raises(ConfigError, match=f"^{key}: must be"):
-        from_mapping(SupervisorConfig, {key: bad})
-    assert getattr(from_mapping(SupervisorConfig, {key: good}), key) == good
+def test_the_config_bounds(key, bad, bound, good, others):
+    # found by mutation testing: the bound itself is in the message the user reads
+    with pytest.raises(ConfigError) as err:
+        from_mapping(SupervisorConfig, {**others, key: bad})
+    assert str(err.value) == f"{key}: must be {bound}, got {bad!r}"
+    assert getattr(from_mapping(SupervisorConfig, {**others, key: good}), key) == good
+
+
+@pytest.mark.parametrize("values, message", [
+    ({"position_min_m": 0.1, "position_max_m": 0.1}, "position_min_m must be below position_max_m"),
+    ({"supply_min_pa": 7e6, "pressure_max_pa": 7e6}, "supply_min_pa must be below pressure_max_pa"),
+    ({"valve_enable_grace_cycles": 20, "valve_status_timeout_cycles": 20},
+     "valve_enable_grace_cycles must exceed valve_status_timeout_cycles"),
+])
+def test_the_cross_field_checks_are_strict(values, message):
+    """Found by mutation testing: equal limits are refused (the suite only tried crossed ones)."""
+    with pytest.raises(ConfigError) as err:
+        from_mapping(SupervisorConfig, values)
+    assert str(err.value) == f"top level: {message}"
+    with pytest.raises(ValueError, match=f"^{message}$"):
+        SupervisorConfig(**values)
+
+
+def test_the_config_is_frozen_and_the_inputs_record_has_slots():
+    """Found by mutation testing: a config cannot change under a running supervisor, and a
+    misspelt input (``inputs.encoder_age = 0``) is an error instead of a silently ignored attribute."""
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        CFG.sensor_timeout_cycles = 50  # type: ignore[misc]
+    with pytest.raises(AttributeError):
+        SupervisorInputs().encoder_age = 0  # type: ignore[attr-defined]
+
+
+def test_the_inputs_before_the_first_frame():
+    """Found by mutation testing: the record the loop starts from says "nothing received yet"."""
+    i = SupervisorInputs()
+    assert (i.encoder_age_cycles, i.pressure_age_cycles, i.valve_status_age_cycles) == (NEVER, NEVER, NEVER)
+    assert (i.e2e_errors_total, i.encoder_fault, i.pressure_fault, i.watchdog_missed) == (0, False, False, False)
+    assert (i.position_m, i.p1_pa, i.p2_pa, i.supply_pa, i.output_current_a, i.command_target_m) == (0.0,) * 6
+    assert i.valve_state is ValveState.INIT and i.command is C.NONE and i.command_trajectory is TrajectoryId.HOLD
+    assert all(type(v) is bool for v in (i.encoder_fault, i.pressure_fault, i.watchdog_missed))
+
+
+def test_a_new_supervisor():
+    """Found by mutation testing: the state before the first update."""
+    sup = Supervisor(CFG)
+    assert (sup.state, sup.fault, sup.fault_ns, sup.state_since_ns, sup.state_changed) == (S.INIT, F.NONE, None,
+                                                                                           None, False)
+    assert (sup.trajectory, sup.target_m, sup.selection_seq) == (TrajectoryId.HOLD, 0.0, 0)
+    assert type(sup.trajectory) is TrajectoryId and type(sup.target_m) is float
+    assert (sup.commands_accepted, sup.commands_refused, sup.e2e_errors_in_window) == (0, 0, 0)
+    given = Supervisor(CFG, trajectory=2, target_m=1)  # type: ignore[arg-type]
+    assert (given.trajectory, given.target_m) == (TrajectoryId(2), 1.0)
+    assert type(given.trajectory) is TrajectoryId and type(given.target_m) is float
+
+
+def test_transitions_are_time_stamped():
+    """Found by mutation testing: ``state_since_ns`` is the first update's time, then each
+    transition's; ``fault_ns`` is the time of the update that latched the fault."""
+    rig = Rig()
+    rig.k = 7
+    rig.step(no_sensors())                      # INIT -> WAIT_SENSORS at 7 ms
+    assert rig.sup.state_since_ns == 7_000_000
+    rig.run(no_sensors(), 3)
+    assert rig.sup.state_since_ns == 7_000_000  # no transition, no new time stamp
+    rig.step(good())                            # -> READY at 11 ms
+    assert rig.sup.state_since_ns == 11_000_000
+    rig.step(good(position_m=0.5))              # -> SAFE at 12 ms
+    assert (rig.sup.state_since_ns, rig.sup.fault_ns) == (12_000_000, 12_000_000)
+    rig.run(good(), 3)
+    rig.step(good(), C.RESET)                   # -> READY at 16 ms
+    assert (rig.sup.state_since_ns, rig.sup.fault_ns) == (16_000_000, None)
+
+
+def test_the_first_update_stamps_its_time_even_without_a_transition():
+    sup = Supervisor(CFG)
+    sup.trip(F.SHUTDOWN)
+    sup.update(5, no_sensors())                 # INIT -> SAFE
+    assert (sup.state_since_ns, sup.fault_ns) == (5, 5)
+    idle = Supervisor(CFG)
+    idle.state = S.SAFE                         # (no transition possible without RESET)
+    idle.update(9, no_sensors())
+    assert idle.state_since_ns == 9
+
+
+def test_e2e_window_is_exactly_e2e_window_cycles_long():
+    """Found by mutation testing: an error leaves the window after exactly ``e2e_window_cycles``
+    updates, on every turn of the ring buffer (the suite's windows were not probed at the edge)."""
+    cfg = SupervisorConfig(e2e_window_cycles=10, e2e_budget=5)
+    rig = rig_in(S.READY, cfg)
+    inputs = good()
+    for _ in range(5):                          # 5 turns: the ring buffer wraps 4 times or more
+        inputs.e2e_errors_total += 1
+        rig.step(inputs)
+        assert rig.sup.e2e_errors_in_window == 1
+        rig.run(inputs, 9)
+        assert rig.sup.e2e_errors_in_window == 1  # 10 updates, the error's among them
+        rig.run(inputs, 1)
+        assert rig.sup.e2e_errors_in_window == 0
+    assert rig.sup.state == S.READY
+
+
+@pytest.mark.parametrize("age", ["encoder_age_cycles", "pressure_age_cycles", "valve_status_age_cycles"])
+def test_a_sensor_exactly_as_old_as_its_timeout_is_fresh(age):
+    """Found by mutation testing: ``age <= timeout`` is fresh, ``timeout + 1`` is not (the suite
+    tried ``timeout + 1`` only)."""
+    timeout = CFG.valve_status_timeout_cycles if age.startswith("valve") else CFG.sensor_timeout_cycles
+    rig = rig_in(S.WAIT_SENSORS)
+    assert rig.step(good(**{age: timeout})) == S.READY              # _sensors_valid
+    rig = rig_in(S.TRACKING)
+    assert rig.run(good(**ENABLED, **{age: timeout}), 30) == S.TRACKING  # _first_fault
+    # fresh data is judged: a flagged or out-of-range value at that age is a fault
+    judged = {"encoder_age_cycles": dict(position_m=0.2), "pressure_age_cycles": dict(p1_pa=20e6),
+              "valve_status_age_cycles": dict(valve_state=ValveState.FAULT)}[age]
+    expected = {"encoder_age_cycles": F.POSITION_LIMIT, "pressure_age_cycles": F.PRESSURE_LIMIT,
+                "valve_status_age_cycles": F.VALVE_FAULT}[age]
+    assert rig.step(good(**{**ENABLED, age: timeout, **judged})) == S.SAFE and rig.sup.fault == expected
+
+
+@pytest.mark.parametrize("at_limit", [dict(position_m=-0.17), dict(position_m=0.17), dict(p1_pa=13.5e6),
+                                      dict(p2_pa=13.5e6), dict(supply_pa=13.5e6), dict(supply_pa=6.0e6)])
+def test_a_value_exactly_at_a_limit_is_within_it(at_limit):
+    """Found by mutation testing: the soft limits are inclusive."""
+    rig = rig_in(S.TRACKING)
+    assert rig.run(good(**ENABLED, **at_limit), 30) == S.TRACKING and rig.sup.fault == F.NONE
+
+
+@pytest.mark.parametrize("target_m", [-0.17, 0.17])
+def test_a_target_exactly_at_a_soft_limit_is_accepted(target_m):
+    rig = rig_in(S.TRACKING)
+    rig.step(good(**ENABLED), C.TARGET, command_target_m=target_m)
+    assert (rig.sup.target_m, rig.sup.selection_seq, rig.sup.commands_accepted) == (target_m, 1, 2)
+
+
+def test_commands_are_counted_one_by_one():
+    """Found by mutation testing: accepted and refused commands each count exactly once."""
+    rig = rig_in(S.READY)
+    rig.step(good(), C.ENABLE)                               # accepted: -> TRACKING
+    rig.step(good(**ENABLED), C.ENABLE)                      # accepted: already TRACKING
+    rig.step(good(**ENABLED), C.TRAJECTORY, command_trajectory=TrajectoryId.SINE)
+    rig.step(good(**ENABLED), C.TRAJECTORY, command_trajectory=TrajectoryId.POINT_TO_POINT)
+    assert (rig.sup.selection_seq, rig.sup.commands_accepted, rig.sup.commands_refused) == (2, 4, 0)
+    rig.step(good(**ENABLED), C.RESET)                       # refused: nothing to reset
+    rig.step(good(**ENABLED), C.DISABLE)                     # accepted: -> SAFE
+    rig.step(good(), C.DISABLE)                              # accepted: already SAFE
+    assert (rig.sup.commands_accepted, rig.sup.commands_refused) == (6, 1)
+    rig.step(good(), C.RESET)                                # accepted: -> READY
+    assert rig.sup.state == S.READY
+    assert (rig.sup.commands_accepted, rig.sup.commands_refused) == (7, 1)
