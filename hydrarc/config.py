@@ -31,7 +31,7 @@ from typing import Any, Literal, TypeVar, get_args, get_origin
 
 import yaml
 
-T = TypeVar("T")
+T = TypeVar("T")  # pragma: no mutate (for the type checker only: its name and value are never used at run time)
 
 __all__ = ["ConfigError", "spec", "from_mapping", "load_yaml", "load_config", "resolve_config_file"]
 
@@ -53,13 +53,17 @@ def _one_line(text: str) -> str:
 
 
 def spec(default: Any = dataclasses.MISSING, *, gt: float | None = None, ge: float | None = None,
-         lt: float | None = None, le: float | None = None, doc: str = "") -> Any:
+         lt: float | None = None, le: float | None = None,
+         doc: str = "",  # pragma: no mutate (the help text: kept in the field's metadata, shown nowhere)
+         ) -> Any:
     """A dataclass field with a range check (exclusive ``gt``/``lt``, inclusive ``ge``/``le``).
 
     A list or dict default is not allowed (frozen configs use tuples). For a tuple field the
     range applies to every element.
     """
-    metadata = {"gt": gt, "ge": ge, "lt": lt, "le": le, "doc": doc}
+    metadata = {"gt": gt, "ge": ge, "lt": lt, "le": le,
+                "doc": doc,  # pragma: no mutate (read by no code: documentation beside the bounds)
+                }
     return dataclasses.field(default=default, metadata=metadata)
 
 
@@ -67,20 +71,6 @@ def _where(path: str, key: str | int) -> str:
     if isinstance(key, int):
         return f"{path}[{key}]"
     return f"{path}.{key}" if path else str(key)
-
-
-def _type_name(tp: Any) -> str:
-    if tp is float:
-        return "a number"
-    if tp is int:
-        return "an integer"
-    if tp is bool:
-        return "true or false"
-    if tp is str:
-        return "a string"
-    if dataclasses.is_dataclass(tp):
-        return "a mapping"
-    return str(tp)
 
 
 def _check_range(value: float, meta: typing.Mapping[str, Any], where: str) -> None:
@@ -107,7 +97,7 @@ def _convert(tp: Any, value: Any, where: str, meta: typing.Mapping[str, Any]) ->
         raise TypeError(f"unsupported union type at {where}: {tp}")
     if origin is Literal:
         choices = get_args(tp)
-        if value not in choices or type(value) is not type(choices[0]):
+        if not any(value == c and type(value) is type(c) for c in choices):  # (1 is not True, 1.0 is not 1)
             listed = ", ".join(repr(c) for c in choices)
             raise ConfigError(f"{where}: must be one of {listed}, got {value!r}")
         return value

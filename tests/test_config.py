@@ -84,8 +84,9 @@ def test_load_config_names_file_and_line(tmp_path):
 def test_an_integer_too_large_for_a_float_is_a_config_error():
     """Found by config fuzzing (tests/test_fuzz_config.py): ``float(10**400)`` raised
     OverflowError, which no caller catches -- a traceback instead of one line."""
-    with pytest.raises(ConfigError, match=r"inner.tau_s: must be a finite number, got an integer of about 401 digits"):
+    with pytest.raises(ConfigError) as exc:
         from_mapping(Outer, {"name": "x", "inner": {"tau_s": 10**400}})
+    assert str(exc.value) == "inner.tau_s: must be a finite number, got an integer of about 401 digits"
     with pytest.raises(ConfigError, match=r"gains\[1\]: must be a finite number"):
         from_mapping(Outer, {"name": "x", "gains": [1.0, -(10**400), 3.0]})
 
@@ -116,8 +117,9 @@ def test_an_integer_of_more_than_4300_digits_is_a_config_error(tmp_path):
     on integer string conversion), which escaped load_yaml (a traceback from hydrarc-emulator)."""
     big = tmp_path / "big.yaml"
     big.write_text("name: rig\ninner:\n  tau_s: " + "1" * 5000 + "\n")
-    with pytest.raises(ConfigError, match=r"big.yaml: invalid YAML: Exceeds the limit \(4300 digits\)"):
+    with pytest.raises(ConfigError) as exc:
         load_config(Outer, big)
+    assert str(exc.value).startswith(f"{big}: invalid YAML: Exceeds the limit (4300 digits)")
     with pytest.raises(ConfigError, match=r"tau_s: must be a finite number, got an integer of about 4000 digits"):
         from_mapping(Outer, {"name": "x", "inner": {"tau_s": 10**3999}})
 
@@ -231,3 +233,62 @@ def test_a_fixed_pair_wants_two_items_and_a_nested_config_error_gets_its_path(tm
     with pytest.raises(ConfigError) as exc:
         load_config(Outer, tmp_path)  # a folder
     assert str(exc.value) == f"{tmp_path}: cannot read config file: Is a directory"
+
+
+def test_a_yaml_error_gives_its_problem_not_its_context(tmp_path):
+    """Found by mutation testing: PyYAML's message starts with the context ("while parsing a flow
+    node"); the one line names the problem and where it is."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: rig\ninner: [\n")
+    with pytest.raises(ConfigError) as exc:
+        load_config(Outer, bad)
+    assert str(exc.value) == (f"{bad}: invalid YAML at line 3, column 1: "
+                              "expected the node content, but found '<stream end>'")
+
+
+def test_a_control_character_in_the_yaml_is_one_line_without_a_position(tmp_path):
+    """Found by mutation testing: PyYAML's ReaderError (a control character) has neither a
+    ``problem`` nor a ``problem_mark`` -- the fallback that docs/reliability.md had called
+    unreachable; the message is the first line of PyYAML's text."""
+    bad = tmp_path / "bell.yaml"
+    bad.write_text("name: \x07\n")
+    with pytest.raises(ConfigError) as exc:
+        load_config(Outer, bad)
+    assert str(exc.value) == f"{bad}: invalid YAML: unacceptable character #x0007: special characters are not allowed"
+
+
+@dataclass(frozen=True)
+class Mixed:
+    level: Literal[1, "high"] = 1
+
+
+def test_a_literal_of_several_types_accepts_each_choice_with_its_own_type():
+    """Found by mutation testing: the type was compared with the first choice's only, so
+    ``Literal[1, "high"]`` refused "high" (no shipped config has such a Literal yet)."""
+    assert from_mapping(Mixed, {"level": "high"}).level == "high"
+    assert from_mapping(Mixed, {"level": 1}).level == 1
+    for bad in (True, 1.0, "1"):
+        with pytest.raises(ConfigError) as exc:
+            from_mapping(Mixed, {"level": bad})
+        assert str(exc.value) == f"level: must be one of 1, 'high', got {bad!r}"
+
+
+@dataclass(frozen=True)
+class EitherOr:
+    value: int | str = 0
+
+
+@dataclass(frozen=True)
+class Untyped:
+    table: dict = dataclasses.field(default_factory=dict)
+
+
+def test_a_field_type_the_loader_does_not_support_is_a_programming_error():
+    """Found by mutation testing: a TypeError (a bug in the config class, not in the file) naming
+    the field and the type."""
+    with pytest.raises(TypeError) as exc:
+        from_mapping(EitherOr, {"value": 1})
+    assert str(exc.value) == "unsupported union type at value: int | str"
+    with pytest.raises(TypeError) as exc:
+        from_mapping(Untyped, {"table": {}})
+    assert str(exc.value) == "unsupported config field type at table: <class 'dict'>"
