@@ -33,7 +33,10 @@ TARGETS = {
     "supervisor": ("src/hydrarc/daemon/supervisor.py", ["tests/test_supervisor.py"]),
     "valve_driver": ("src/hydrarc/emulator/valve_driver.py", ["tests/test_valve_driver.py"]),
     "config": ("src/hydrarc/config.py", ["tests/test_config.py", "tests/test_emulator_scenario.py"]),
-    "contract": ("src/hydrarc/dbc/contract.py", ["tests/test_dbc_codec.py", "tests/test_dbc_e2e.py"]),
+    # test_dbc_file: the loader's refusals of bad DBC files; test_canopen_contract: the
+    # unprotected messages (CANopen PDOs) and the CANopen value tables (last: the slowest)
+    "contract": ("src/hydrarc/dbc/contract.py", ["tests/test_dbc_codec.py", "tests/test_dbc_e2e.py",
+                                                  "tests/test_dbc_file.py", "tests/test_canopen_contract.py"]),
 }
 
 
