@@ -276,8 +276,7 @@ class MessageCodec:
                         s.is_integer, s.raw_min, s.raw_max))
             if i in (self.crc_index, self.counter_index):
                 continue
-            lo = s.raw_min * s.scale + s.offset
-            hi = s.raw_max * s.scale + s.offset
+            lo, hi = s.minimum, s.maximum
             enc.append((i, s.start_bit, mask, s.scale, s.offset, lo, hi, s.raw_min, s.raw_max))
         self._enc = tuple(enc)
         self._dec = tuple(dec)
@@ -422,10 +421,10 @@ def _raw_bounds(sig) -> tuple[int, int]:
             return n
         return math.ceil(r) if up else math.floor(r)
 
-    lo = field_lo if sig.minimum is None else max(field_lo, to_raw(float(sig.minimum), True))
-    hi = field_hi if sig.maximum is None else min(field_hi, to_raw(float(sig.maximum), False))
-    if scale < 0:
-        lo, hi = hi, lo
+    # physical minimum and maximum in raw units: with a negative scale the maximum is the lower end
+    low_end, high_end = (sig.minimum, sig.maximum) if scale > 0 else (sig.maximum, sig.minimum)
+    lo = field_lo if low_end is None else max(field_lo, to_raw(float(low_end), True))
+    hi = field_hi if high_end is None else min(field_hi, to_raw(float(high_end), False))
     return lo, hi
 
 
@@ -453,7 +452,8 @@ def _compile(msg, where: str, require_e2e: bool) -> MessageCodec:
         specs.append(SignalSpec(
             name=sig.name, start_bit=sig.start, length=sig.length, is_signed=sig.is_signed,
             scale=scale, offset=offset,
-            minimum=raw_min * scale + offset, maximum=raw_max * scale + offset,
+            minimum=min(raw_min * scale + offset, raw_max * scale + offset),  # (scale < 0: swapped)
+            maximum=max(raw_min * scale + offset, raw_max * scale + offset),
             raw_min=raw_min, raw_max=raw_max, unit=sig.unit or "", comment=comment,
             choices={int(k): str(v) for k, v in (sig.choices or {}).items()}))
     by_name = {s.name: s for s in specs}

@@ -1,13 +1,15 @@
 """dbc/hydrarc.dbc against docs/interfaces.md, cantools (strict) and canmatrix (no warnings)."""
 
+import dataclasses
 import logging
+import random
 import re
 
 import cantools
 import pytest
 
 from hydrarc.dbc import DEFAULT_DBC_PATH, ContractError, load_contract
-from hydrarc.dbc.contract import ENUM_SIGNALS, ValveFaultBit
+from hydrarc.dbc.contract import ENUM_SIGNALS, SignalSpec, ValveFaultBit
 
 DBC = DEFAULT_DBC_PATH
 
@@ -169,3 +171,155 @@ def test_contract_rejects_dbc_that_breaks_the_codec_rules(tmp_path):
         with pytest.raises(ContractError) as exc:
             load_contract(path)
         assert str(path) in str(exc.value), label
+
+
+# -- found by mutation testing (make mutation): the loader on DBCs unlike ours ---------------------
+# offsets, a negative scale, ranges absent ([0|0]), beyond the bit field, off the value grid, and
+# a decimal bound that float division puts just below the grid (0.7 / 0.1 = 6.999...)
+SYNTHETIC = """VERSION ""
+
+NS_ :
+
+BS_:
+
+BU_: A B
+
+BO_ 291 TEST: 8 A
+ SG_ TEST_CRC : 0|8@1+ (1,0) [0|255] "" B
+ SG_ TEST_Counter : 8|4@1+ (1,0) [0|14] "" B
+ SG_ TEST_Small : 12|4@1- (1,0) [0|0] "" B
+ SG_ TEST_Temp : 16|16@1- (0.1,-40) [-100|100] "degC" B
+ SG_ TEST_Level : 32|8@1+ (0.5,10) [0|0] "" B
+ SG_ TEST_Wide : 40|8@1+ (1,0) [-1000|1000] "" B
+ SG_ TEST_Neg : 48|8@1- (-0.5,0) [-20|10] "" B
+ SG_ TEST_Grid : 56|8@1+ (0.1,0) [0.05|0.7] "" B
+{extra}
+"""
+
+#: signal -> (raw_min, raw_max, minimum, maximum)
+SYNTHETIC_BOUNDS = {
+    "TEST_Small": (-8, 7, -8, 7),              # signed 4-bit field, no DBC range
+    "TEST_Temp": (-600, 1400, -100.0, 100.0),
+    "TEST_Level": (0, 255, 10.0, 137.5),       # unsigned 8-bit field, no DBC range
+    "TEST_Wide": (0, 255, 0, 255),             # the DBC range clipped to the field
+    "TEST_Neg": (-20, 40, -20.0, 10.0),        # scale -0.5: raw -20 is +10, raw 40 is -20
+    "TEST_Grid": (1, 7, 0.1, 0.7),             # 0.05 rounds up to the grid, 0.7 is 7 (not 6.999 -> 6)
+}
+
+
+def _synthetic(tmp_path, extra=""):
+    path = tmp_path / "synthetic.dbc"
+    path.write_text(SYNTHETIC.format(extra=extra))
+    return load_contract(path)
+
+
+def test_raw_and_physical_bounds_of_unusual_signals(tmp_path):
+    codec = _synthetic(tmp_path).message("TEST")
+    for name, (raw_min, raw_max, minimum, maximum) in SYNTHETIC_BOUNDS.items():
+        s = codec.signals[codec.index(name)]
+        assert (s.raw_min, s.raw_max) == (raw_min, raw_max), name
+        assert (s.minimum, s.maximum) == pytest.approx((minimum, maximum)), name
+
+
+def test_unusual_signals_encode_and_decode_like_cantools_and_saturate_at_their_bounds(tmp_path):
+    """A negative scale saturated every value below the (swapped) minimum to it: 0.0 was sent
+    as +10 (fixed; no shipped DBC has a negative scale)."""
+    contract = _synthetic(tmp_path)
+    codec = contract.message("TEST")
+    msg = contract.database.get_message_by_name("TEST")
+    names = list(SYNTHETIC_BOUNDS)
+    rng = random.Random(4)
+    rows = [[0.0, 0.0, 0.0, 0.0, 20.0, 7.0, 0.0, 0.5]]
+    rows += [[0.0, 0.0] + [rng.uniform(*SYNTHETIC_BOUNDS[n][2:]) for n in names] for _ in range(200)]
+    for row in rows:
+        data = codec.encode(row, 5)
+        theirs = msg.decode(data, scaling=True)
+        ours = codec.decode(data)
+        assert codec.decode_checked(data) == ours
+        for i, n in enumerate(names, start=2):
+            assert ours[i] == pytest.approx(theirs[n]), n
+            assert abs(ours[i] - row[i]) <= abs(codec.signals[i].scale) / 2 + 1e-9, n
+    for pick, end in ((lambda b: b[2] - 1000.0, 2), (lambda b: b[3] + 1000.0, 3)):
+        beyond = [0.0, 0.0] + [pick(SYNTHETIC_BOUNDS[n]) for n in names]
+        out = codec.decode(codec.encode(beyond, 0))
+        assert list(out[2:]) == pytest.approx([SYNTHETIC_BOUNDS[n][end] for n in names])
+
+
+def test_decode_checked_refuses_a_raw_value_outside_the_dbc_range(tmp_path):
+    codec = _synthetic(tmp_path).message("TEST")
+    good = codec.encode([0.0] * len(codec.signal_names), 1)
+    for byte, raw in ((7, 0), (7, 8), (6, 41), (6, 0xEB)):   # Grid 0 and 8, Neg 41 and -21
+        data = bytearray(good)
+        data[byte] = raw
+        assert codec.decode_checked(bytes(data)) is None, (byte, raw)
+        assert codec.decode(bytes(data)) is not None
+
+
+def test_bitrate_from_the_baudrate_attribute_else_1_mbit(tmp_path):
+    assert _synthetic(tmp_path).bitrate == 1_000_000
+    attr = 'BA_DEF_  "Baudrate" INT 0 1000000;\nBA_DEF_DEF_  "Baudrate" 1000000;\nBA_ "Baudrate" 500000;\n'
+    assert _synthetic(tmp_path, attr).bitrate == 500_000
+
+
+@pytest.mark.parametrize("change, problem", [
+    (("BO_ 291 TEST: 8 A", "BO_ 2147483939 TEST: 8 A"), "message TEST: not an 11-bit identifier"),
+    (("BO_ 291 TEST: 8 A", "BO_ 291 TEST: 9 A"), "message TEST: DLC 9 is not classic CAN 1..8"),
+    ((" SG_ TEST_Level :", " SG_ LEVEL :"), "signal LEVEL of TEST must be named TEST_<Signal>"),
+    ((" SG_ TEST_Level : 32|8@1+ (0.5,10)", " SG_ TEST_Level : 32|8@1+ (0,10)"), "signal TEST_Level: scale 0"),
+    (("[-20|10]", "[10|-20]"), "signal TEST_Neg: minimum above maximum"),
+    ((" SG_ TEST_Counter : 8|4@1+", " SG_ TEST_Counter : 8|3@1+"),
+     "message TEST: TEST_Counter must be an unsigned 4-bit signal at bit 8"),
+    ((" SG_ TEST_CRC : 0|8@1+", " SG_ TEST_CRC : 0|8@1-"),
+     "message TEST: TEST_CRC must be an unsigned 8-bit signal at bit 0"),
+])
+def test_each_refusal_of_the_loader_exactly(tmp_path, change, problem):
+    text = SYNTHETIC.format(extra="")
+    assert change[0] in text
+    path = tmp_path / "bad.dbc"
+    path.write_text(text.replace(*change))
+    with pytest.raises(ContractError) as exc:
+        load_contract(path)
+    assert str(exc.value) == f"{path}: {problem}"
+
+
+def test_lookup_errors_name_what_is_known(tmp_path):
+    contract = _synthetic(tmp_path)
+    codec = contract.message("TEST")
+    assert repr(codec) == "MessageCodec(TEST, 0x123, dlc=8)"
+    with pytest.raises(KeyError) as exc:
+        contract.message("NOPE")
+    assert exc.value.args[0] == "synthetic.dbc: no message 'NOPE' (known: TEST)"
+    with pytest.raises(KeyError) as exc:
+        contract.choices("TEST_Nope")
+    assert exc.value.args[0] == "synthetic.dbc: no signal 'TEST_Nope'"
+    with pytest.raises(KeyError) as exc:
+        codec.index("TEST_Nope")
+    assert exc.value.args[0] == "TEST has no signal 'TEST_Nope'"
+    with pytest.raises(ValueError) as exc:
+        codec.encode([0.0] * len(codec.signal_names), 15)
+    assert str(exc.value) == "TEST: alive counter must be 0..14, got 15"
+
+
+def test_codec_metadata_from_the_file():
+    contract = load_contract()
+    for codec in contract.messages:
+        msg = contract.database.get_message_by_name(codec.name)
+        assert codec.comment == (msg.comment or "") and codec.comment, codec.name
+        assert codec.receivers == tuple(sorted({r for s in msg.signals for r in s.receivers})), codec.name
+    assert contract.message("VALVE_STATUS").receivers == ("HYDRARCD",)
+    st = contract.message("VALVE_STATUS").signals[0]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        st.scale = 2  # type: ignore[misc]
+    plain = dataclasses.replace(st, choices={})
+    assert SignalSpec(**{f.name: getattr(plain, f.name) for f in dataclasses.fields(plain) if f.name != "choices"}
+                      ).choices == {}
+    assert [dataclasses.replace(st, scale=sc, offset=off).is_integer
+            for sc, off in ((1, 0), (2, 0), (1, 1), (0.5, 0.5))] == [True, False, False, False]
+
+
+def test_the_fault_bits_are_the_bits_of_the_dbc_comment():
+    """Found by mutation testing: the comment's bit k is ``1 << k`` (DRIVER_INTERNAL = 256 survived)."""
+    assert [int(b) for b in ValveFaultBit] == [1 << k for k in range(8)]
+    assert [b.name for b in ValveFaultBit] == ["COMMAND_TIMEOUT", "COMMAND_CRC", "COMMAND_COUNTER",
+                                               "FAILSAFE_REQUESTED", "OVER_CURRENT", "SPOOL_DEVIATION",
+                                               "COMMAND_DLC", "DRIVER_INTERNAL"]
