@@ -306,3 +306,23 @@ def test_candump_log_reads_with_the_plot_tools_reader(tmp_path, contract):
 def test_cantools_strict_load():
     db = cantools.database.load_file(str(CANOPEN_RIG_DBC_PATH), strict=True)
     assert len(db.messages) == len(EXPECTED)
+
+
+# -- found by mutation testing (make mutation) ----------------------------------------------------
+def test_the_cia408_fault_states_are_those_with_r_clear_and_d_set():
+    """Status word bits 0..3 are R M H D (D the lowest): a fault state has R = 0 and D = 1."""
+    from hydrarc.dbc.contract import CIA408_FAULT_STATES as fault_states
+    assert fault_states == {s for s in Cia408State if not s & 0b1000 and s & 0b0001}
+    assert fault_states == {Cia408State.FAULT_DISABLED, Cia408State.FAULT_HOLD, Cia408State.FAULT_REACTION}
+
+
+@pytest.mark.parametrize("signal", ["NMT_Command", "VALVE_TPDO1_State", "HB_HYDRARCD_State", "HB_VALVE_State",
+                                    "HB_ENCODER_State", "HB_PRESSURE_State"])
+def test_a_canopen_value_table_that_differs_from_its_enum_is_refused(tmp_path, signal):
+    text = CANOPEN_RIG_DBC_PATH.read_text()
+    line = next(x for x in text.splitlines() if x.startswith("VAL_ ") and f" {signal} " in x)
+    bad = tmp_path / "renamed.dbc"
+    bad.write_text(text.replace(line, line.replace('" ;', 'X" ;')))
+    with pytest.raises(ContractError) as exc:
+        load_canopen_contract(bad)
+    assert f"value table of {signal} differs from {ENUM_SIGNALS[signal].__name__}" in str(exc.value)
