@@ -187,7 +187,7 @@ BU_: A B
 BO_ 291 TEST: 8 A
  SG_ TEST_CRC : 0|8@1+ (1,0) [0|255] "" B
  SG_ TEST_Counter : 8|4@1+ (1,0) [0|14] "" B
- SG_ TEST_Small : 12|4@1- (1,0) [0|0] "" B
+ SG_ TEST_Small : 12|4@1- (1,5) [0|0] "" B
  SG_ TEST_Temp : 16|16@1- (0.1,-40) [-100|100] "degC" B
  SG_ TEST_Level : 32|8@1+ (0.5,10) [0|0] "" B
  SG_ TEST_Wide : 40|8@1+ (1,0) [-1000|1000] "" B
@@ -198,7 +198,7 @@ BO_ 291 TEST: 8 A
 
 #: signal -> (raw_min, raw_max, minimum, maximum)
 SYNTHETIC_BOUNDS = {
-    "TEST_Small": (-8, 7, -8, 7),              # signed 4-bit field, no DBC range
+    "TEST_Small": (-8, 7, -3, 12),             # signed 4-bit field, no DBC range; scale 1 but an offset
     "TEST_Temp": (-600, 1400, -100.0, 100.0),
     "TEST_Level": (0, 255, 10.0, 137.5),       # unsigned 8-bit field, no DBC range
     "TEST_Wide": (0, 255, 0, 255),             # the DBC range clipped to the field
@@ -219,6 +219,8 @@ def test_raw_and_physical_bounds_of_unusual_signals(tmp_path):
         s = codec.signals[codec.index(name)]
         assert (s.raw_min, s.raw_max) == (raw_min, raw_max), name
         assert (s.minimum, s.maximum) == pytest.approx((minimum, maximum)), name
+        assert (s.unit, s.comment) == ("degC" if name == "TEST_Temp" else "", ""), name
+        assert s.is_integer == (name == "TEST_Wide") == (type(s.minimum) is int), name  # (scale 1, offset 0)
 
 
 def test_unusual_signals_encode_and_decode_like_cantools_and_saturate_at_their_bounds(tmp_path):
@@ -306,6 +308,7 @@ def test_codec_metadata_from_the_file():
         msg = contract.database.get_message_by_name(codec.name)
         assert codec.comment == (msg.comment or "") and codec.comment, codec.name
         assert codec.receivers == tuple(sorted({r for s in msg.signals for r in s.receivers})), codec.name
+        assert [(s.comment, s.unit) for s in codec.signals] == [(s.comment or "", s.unit or "") for s in msg.signals]
     assert contract.message("VALVE_STATUS").receivers == ("HYDRARCD",)
     st = contract.message("VALVE_STATUS").signals[0]
     with pytest.raises(dataclasses.FrozenInstanceError):
