@@ -325,4 +325,7 @@ def test_a_canopen_value_table_that_differs_from_its_enum_is_refused(tmp_path, s
     bad.write_text(text.replace(line, line.replace('" ;', 'X" ;')))
     with pytest.raises(ContractError) as exc:
         load_canopen_contract(bad)
-    assert f"value table of {signal} differs from {ENUM_SIGNALS[signal].__name__}" in str(exc.value)
+    enum_cls = ENUM_SIGNALS[signal]
+    assert str(exc.value).startswith(f"{bad}: value table of {signal} differs from {enum_cls.__name__} (DBC {{")
+    expected = {int(e): e.name for e in enum_cls}
+    assert str(exc.value).endswith(f"X'}}, code {expected})")

@@ -271,6 +271,8 @@ def test_bitrate_from_the_baudrate_attribute_else_1_mbit(tmp_path):
     (("[-20|10]", "[10|-20]"), "signal TEST_Neg: minimum above maximum"),
     ((" SG_ TEST_Counter : 8|4@1+", " SG_ TEST_Counter : 8|3@1+"),
      "message TEST: TEST_Counter must be an unsigned 4-bit signal at bit 8"),
+    ((" SG_ TEST_Counter : 8|4@1+", " SG_ TEST_Counter : 8|4@1-"),
+     "message TEST: TEST_Counter must be an unsigned 4-bit signal at bit 8"),
     ((" SG_ TEST_CRC : 0|8@1+", " SG_ TEST_CRC : 0|8@1-"),
      "message TEST: TEST_CRC must be an unsigned 8-bit signal at bit 0"),
 ])
@@ -288,6 +290,7 @@ def test_lookup_errors_name_what_is_known(tmp_path):
     contract = _synthetic(tmp_path)
     codec = contract.message("TEST")
     assert repr(codec) == "MessageCodec(TEST, 0x123, dlc=8)"
+    assert (codec.senders, codec.receivers, codec.comment, codec.cycle_time_s) == (("A",), ("B",), "", None)
     with pytest.raises(KeyError) as exc:
         contract.message("NOPE")
     assert exc.value.args[0] == "synthetic.dbc: no message 'NOPE' (known: TEST)"
