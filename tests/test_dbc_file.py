@@ -193,6 +193,12 @@ BO_ 291 TEST: 8 A
  SG_ TEST_Wide : 40|8@1+ (1,0) [-1000|1000] "" B
  SG_ TEST_Neg : 48|8@1- (-0.5,0) [-20|10] "" B
  SG_ TEST_Grid : 56|8@1+ (0.1,0) [0.05|0.7] "" B
+
+BO_ 292 FAR: 4 A
+ SG_ FAR_CRC : 0|8@1+ (1,0) [0|255] "" B
+ SG_ FAR_Counter : 8|4@1+ (1,0) [0|14] "" B
+ SG_ FAR_Up : 16|8@1- (1e-06,10000000000) [0|0] "" B
+ SG_ FAR_Down : 24|8@1- (1e-06,30000000000) [0|0] "" B
 {extra}
 """
 
@@ -293,7 +299,7 @@ def test_lookup_errors_name_what_is_known(tmp_path):
     assert (codec.senders, codec.receivers, codec.comment, codec.cycle_time_s) == (("A",), ("B",), "", None)
     with pytest.raises(KeyError) as exc:
         contract.message("NOPE")
-    assert exc.value.args[0] == "synthetic.dbc: no message 'NOPE' (known: TEST)"
+    assert exc.value.args[0] == "synthetic.dbc: no message 'NOPE' (known: TEST, FAR)"
     with pytest.raises(KeyError) as exc:
         contract.choices("TEST_Nope")
     assert exc.value.args[0] == "synthetic.dbc: no signal 'TEST_Nope'"
@@ -329,3 +335,26 @@ def test_the_fault_bits_are_the_bits_of_the_dbc_comment():
     assert [b.name for b in ValveFaultBit] == ["COMMAND_TIMEOUT", "COMMAND_CRC", "COMMAND_COUNTER",
                                                "FAILSAFE_REQUESTED", "OVER_CURRENT", "SPOOL_DEVIATION",
                                                "COMMAND_DLC", "DRIVER_INTERNAL"]
+
+
+def test_a_huge_offset_cannot_wrap_the_raw_value_around(tmp_path):
+    """Found by mutation testing: with an offset of 1e10 and a resolution of 1e-6 the float
+    arithmetic puts the maximum at raw 128 of a signed byte (-128 once masked) and, with 3e10,
+    the minimum at raw -130; the raw clamp keeps both inside the field."""
+    codec = _synthetic(tmp_path).message("FAR")
+    up, down = codec.signals[2], codec.signals[3]
+    assert (up.raw_min, up.raw_max, down.raw_min, down.raw_max) == (-128, 127, -128, 127)
+    data = codec.encode([0, 0, up.maximum, down.minimum], 0)
+    assert (data[2], data[3]) == (127, 0x80)       # raw 127 and -128, the field's ends
+    data = codec.encode([0, 0, up.maximum + 1.0, down.minimum - 1.0], 0)
+    assert (data[2], data[3]) == (127, 0x80)
+
+
+def test_a_codec_with_a_crc_but_no_counter_cannot_be_built(tmp_path):
+    """The loader refuses such a message first (test_half_protected_message_is_refused); the
+    codec's own check guards a codec built by hand."""
+    from hydrarc.dbc.contract import MessageCodec
+    crc = _synthetic(tmp_path).message("TEST").signals[0]
+    with pytest.raises(ValueError) as exc:
+        MessageCodec("TEST", 0x123, 8, None, ("A",), ("B",), "", [crc])
+    assert str(exc.value) == "TEST: a _CRC signal needs a _Counter signal and vice versa"
