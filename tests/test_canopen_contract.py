@@ -114,8 +114,9 @@ def test_spool_scaling_is_16384_per_100_percent(contract):
 
 
 def test_unprotected_encode_takes_no_counter_and_protected_needs_one(contract):
-    with pytest.raises(ValueError, match="no alive counter"):
+    with pytest.raises(ValueError) as exc:
         contract.message("SYNC").encode((1,), 3)
+    assert str(exc.value) == "SYNC: has no alive counter (not E2E-protected)"  # (exactly: found by mutation testing)
     with pytest.raises(ValueError, match="alive counter"):
         contract.message("TELEM_STATUS").encode((0,) * len(contract.message("TELEM_STATUS").signal_names))
 
