@@ -191,14 +191,16 @@ BO_ 291 TEST: 8 A
  SG_ TEST_Temp : 16|16@1- (0.1,-40) [-100|100] "degC" B
  SG_ TEST_Level : 32|8@1+ (0.5,10) [0|0] "" B
  SG_ TEST_Wide : 40|8@1+ (1,0) [-1000|1000] "" B
- SG_ TEST_Neg : 48|8@1- (-0.5,0) [-20|10] "" B
+ SG_ TEST_Neg : 48|8@1- (-0.5,5) [-20|10] "" B
  SG_ TEST_Grid : 56|8@1+ (0.1,0) [0.05|0.7] "" B
 
-BO_ 292 FAR: 4 A
+BO_ 292 FAR: 8 A
  SG_ FAR_CRC : 0|8@1+ (1,0) [0|255] "" B
  SG_ FAR_Counter : 8|4@1+ (1,0) [0|14] "" B
  SG_ FAR_Up : 16|8@1- (1e-06,10000000000) [0|0] "" B
  SG_ FAR_Down : 24|8@1- (1e-06,30000000000) [0|0] "" B
+ SG_ FAR_Near : 32|16@1+ (1,0) [1.0000015|100.5] "" B
+ SG_ FAR_Round : 48|16@1+ (1,0) [1000.0000005|2000] "" B
 {extra}
 """
 
@@ -208,7 +210,7 @@ SYNTHETIC_BOUNDS = {
     "TEST_Temp": (-600, 1400, -100.0, 100.0),
     "TEST_Level": (0, 255, 10.0, 137.5),       # unsigned 8-bit field, no DBC range
     "TEST_Wide": (0, 255, 0, 255),             # the DBC range clipped to the field
-    "TEST_Neg": (-20, 40, -20.0, 10.0),        # scale -0.5: raw -20 is +10, raw 40 is -20
+    "TEST_Neg": (-10, 50, -20.0, 10.0),        # scale -0.5, offset 5: raw -10 is +10, raw 50 is -20
     "TEST_Grid": (1, 7, 0.1, 0.7),             # 0.05 rounds up to the grid, 0.7 is 7 (not 6.999 -> 6)
 }
 
@@ -256,7 +258,7 @@ def test_unusual_signals_encode_and_decode_like_cantools_and_saturate_at_their_b
 def test_decode_checked_refuses_a_raw_value_outside_the_dbc_range(tmp_path):
     codec = _synthetic(tmp_path).message("TEST")
     good = codec.encode([0.0] * len(codec.signal_names), 1)
-    for byte, raw in ((7, 0), (7, 8), (6, 41), (6, 0xEB)):   # Grid 0 and 8, Neg 41 and -21
+    for byte, raw in ((7, 0), (7, 8), (6, 51), (6, 0xF5)):   # Grid 0 and 8, Neg 51 and -11
         data = bytearray(good)
         data[byte] = raw
         assert codec.decode_checked(bytes(data)) is None, (byte, raw)
@@ -344,9 +346,9 @@ def test_a_huge_offset_cannot_wrap_the_raw_value_around(tmp_path):
     codec = _synthetic(tmp_path).message("FAR")
     up, down = codec.signals[2], codec.signals[3]
     assert (up.raw_min, up.raw_max, down.raw_min, down.raw_max) == (-128, 127, -128, 127)
-    data = codec.encode([0, 0, up.maximum, down.minimum], 0)
+    data = codec.encode([0, 0, up.maximum, down.minimum, 50, 1500], 0)
     assert (data[2], data[3]) == (127, 0x80)       # raw 127 and -128, the field's ends
-    data = codec.encode([0, 0, up.maximum + 1.0, down.minimum - 1.0], 0)
+    data = codec.encode([0, 0, up.maximum + 1.0, down.minimum - 1.0, 50, 1500], 0)
     assert (data[2], data[3]) == (127, 0x80)
 
 
@@ -358,3 +360,46 @@ def test_a_codec_with_a_crc_but_no_counter_cannot_be_built(tmp_path):
     with pytest.raises(ValueError) as exc:
         MessageCodec("TEST", 0x123, 8, None, ("A",), ("B",), "", [crc])
     assert str(exc.value) == "TEST: a _CRC signal needs a _Counter signal and vice versa"
+
+
+
+def test_a_bound_off_the_grid_by_more_than_the_round_off_tolerance_is_rounded_inwards(tmp_path):
+    """Found by mutation testing: a DBC bound within 1e-6 (relative, at least absolute 1e-6) of
+    a raw step is that step; further off, the range is rounded inwards."""
+    codec = _synthetic(tmp_path).message("FAR")
+    near, rounded = codec.signals[4], codec.signals[5]
+    assert (near.raw_min, near.raw_max) == (2, 100)            # 1.0000015 -> 2, 100.5 -> 100
+    assert (rounded.raw_min, rounded.raw_max) == (1000, 2000)  # 1000.0000005 is 1000
+
+
+def test_more_dbc_files_the_loader_accepts_or_refuses_exactly(tmp_path):
+    """Found by mutation testing: the largest 11-bit ID and a constant signal are accepted; an
+    overlap (cantools' strict check), a file without messages, a missing file are refused with
+    their one line."""
+    text = SYNTHETIC.format(extra="")
+    path = tmp_path / "variant.dbc"
+    path.write_text(text.replace("BO_ 292 FAR: 8 A", "BO_ 2047 FAR: 8 A"))
+    assert load_contract(path).message("FAR").frame_id == 0x7FF
+    path.write_text(text.replace("(1,0) [-1000|1000]", "(1,0) [5|5]"))
+    wide = load_contract(path).message("TEST").signals[5]
+    assert (wide.name, wide.raw_min, wide.raw_max) == ("TEST_Wide", 5, 5)
+    path.write_text(text.replace(" SG_ TEST_Level : 32|8@1+", " SG_ TEST_Level : 36|8@1+"))
+    with pytest.raises(ContractError) as exc:
+        load_contract(path)
+    assert str(exc.value) == (f'{path}: invalid DBC: DBC: "The signals TEST_Wide and TEST_Level are '
+                              f'overlapping in message TEST."')
+    path.write_text(text[:text.index("BO_ 291")])
+    with pytest.raises(ContractError) as exc:
+        load_contract(path)
+    assert str(exc.value) == f"{path}: invalid DBC: no messages"
+    with pytest.raises(ContractError) as exc:
+        load_contract(tmp_path / "nope.dbc")
+    assert str(exc.value) == f"{tmp_path / 'nope.dbc'}: DBC file not found"
+    path.write_text(text.replace("BO_ 292 FAR: 8 A", "BO_ 291 FAR: 8 A"))
+    with pytest.raises(ContractError) as exc:
+        load_contract(path)
+    assert str(exc.value) == f"{path}: duplicate frame IDs"
+    path.write_text(text.replace(" SG_ TEST_Level : 32|8@1+", " SG_ TEST_Level : 39|8@0+"))
+    with pytest.raises(ContractError) as exc:
+        load_contract(path)
+    assert str(exc.value) == f"{path}: signal TEST_Level: only little-endian integer signals, unmultiplexed"
