@@ -403,3 +403,15 @@ def test_more_dbc_files_the_loader_accepts_or_refuses_exactly(tmp_path):
     with pytest.raises(ContractError) as exc:
         load_contract(path)
     assert str(exc.value) == f"{path}: signal TEST_Level: only little-endian integer signals, unmultiplexed"
+
+
+def test_a_can_fd_message_is_refused(tmp_path):
+    """Found by mutation testing: the FD flag alone refuses a message (its DLC 8 would fit)."""
+    fd = ('BA_DEF_ BO_  "VFrameFormat" ENUM  "StandardCAN","ExtendedCAN"' + ',"reserved"' * 12
+          + ',"StandardCAN_FD","ExtendedCAN_FD";\nBA_DEF_DEF_  "VFrameFormat" "StandardCAN";\n'
+          'BA_ "VFrameFormat" BO_ 291 14;\n')
+    path = tmp_path / "fd.dbc"
+    path.write_text(SYNTHETIC.format(extra=fd))
+    with pytest.raises(ContractError) as exc:
+        load_contract(path)
+    assert str(exc.value) == f"{path}: message TEST: DLC 8 is not classic CAN 1..8"
