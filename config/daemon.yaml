@@ -69,6 +69,9 @@ sensors:
   spool:                        # SpoolEstimator: valve model on the applied current, VALVE_STATUS every 5th cycle
     valve_gain_m_per_a: 0.0324
     valve_tau_s: 0.00636
+  frozen_encoder:               # a stuck encoder (good frames, frozen position) -> SAFE, ENCODER_FROZEN:
+    cycles: 5                   # this many fresh samples in a row with the same position ... (0: off)
+    current_fraction: 0.1       # ... while the command in effect was >= this fraction of current_limit_a
 
 supervisor:
   sensor_timeout_cycles: 5      # ENCODER/PRESSURE missing longer -> SAFE
@@ -87,7 +90,7 @@ telemetry:                      # null: the DBC's GenMsgCycleTime; 0: not sent
   tracking_period_s: null       # TELEM_TRACKING, 10 ms
   theta_period_s: null          # TELEM_THETA, 50 ms
   status_period_s: null         # TELEM_STATUS, 50 ms
-  heartbeat_period_s: null      # HB_HYDRARCD, 100 ms
+  heartbeat_period_s: null      # HB_HYDRARCD, 100 ms (CANopen: > 0 and < the valve's heartbeat consumer time)
 
 realtime:                       # optional; each refused setting is one warning, the daemon carries on
   sched_fifo_priority: null     # e.g. 80 (CAP_SYS_NICE or LimitRTPRIO)
@@ -121,7 +124,7 @@ operator_can:                   # OPERATOR_CMD frames on the CAN bus (docs/secur
   alarm_clear_s: 60.0           # it clears after this long without a failure
 
 devices:                        # docs/canopen.md
-  profile: hydrarc              # hydrarc: the native E2E contract | canopen: CiA 408/406/404 (lockstep only so far)
+  profile: hydrarc              # hydrarc: the native E2E contract | canopen: CiA 408/406/404 (config/daemon-canopen.yaml)
   canopen:                      # used with profile canopen; the DBC default is then dbc/canopen-rig.dbc
     daemon_node_id: 1           # the daemon's heartbeat 0x700 + id, watched by the valve (0x1016:01)
     valve_node_id: 16           # CiA 408 servovalve; COB-IDs must match the DBC (checked, exit 2)
@@ -136,5 +139,8 @@ devices:                        # docs/canopen.md
     sdo_timeout_s: 0.5          # SDO answer timeout at start-up
     operational_timeout_s: 1.0  # after NMT start: heartbeats OPERATIONAL within this (>= 3 heartbeat periods)
     valve_rated_stroke_m: 0.00324      # spool at 100 % setpoint (0x6311 = 16384)
+    valve_eds: null             # the vendor's EDS file of each device (relative: to this file); null: the
+    encoder_eds: null           # packaged ones in dbc/eds/ (the emulated devices'). Checked at start-up:
+    pressure_eds: null          # every object the start-up writes or the PDOs map must be in it (exit 2)
 
 log_level: info                 # debug | info | warning | error

@@ -8,7 +8,8 @@ estimators, law, supervisor and telemetry -- with only its frame edge replaced
   TPDO1 is expected on every ``devices.valve_status_every_n_sync``-th counter value;
 * ENCODER_TPDO1 and PRESSURE_TPDO1 received in the window after SYNC k are the samples latched at
   SYNC k (a PDO has no counter: its freshness is when it arrives); checked by
-  :class:`hydrarc.dbc.pdo.PdoChecker` (DLC, ranges), a rejection counts as an E2E error;
+  :class:`hydrarc.dbc.pdo.PdoChecker` (DLC, ranges), a rejection counts as an E2E error, and so
+  does a second TPDO of one sensor in one window (one of the two answers another SYNC);
 * VALVE_TPDO1: the CiA 408 state bits of the status word, mapped to the supervisor's
   :class:`ValveState` (ACTIVE -> ENABLED, DISABLED/HOLD -> DISABLED, NOT_READY/INIT -> INIT, the
   fault states -> FAULT), and the actual spool (16384 = 100 % of the rated stroke) in metres for
@@ -22,7 +23,7 @@ estimators, law, supervisor and telemetry -- with only its frame edge replaced
 
 Run-time supervision: the devices' heartbeats and EMCY frames, and the valve's status-word state,
 go to a :class:`hydrarc.daemon.canopen_monitor.CanopenMonitor` (started at the first cycle, i.e.
-after the start-up's NMT start); each new event trips the supervisor with its
+after the start-up's NMT start); the first new event of a cycle trips the supervisor with its
 :data:`DEVICE_FAULT_CODES` code before that cycle's update, so the command of the same cycle is
 the fail-safe (control word DISABLED, setpoint 0). The first event is in the summary.
 """
@@ -86,8 +87,22 @@ class CanopenCycle(ControlCycle):
         self.valve_cia408_state = int(Cia408State.NOT_READY)  #: state bits of the last valve TPDO1
         self.monitor = CanopenMonitor(contract, self.devices)
         self._monitor_started = False
-        self._monitor_events_seen = 0
         super().__init__(cfg, contract, operator_key=operator_key, operator_freshness=operator_freshness)
+        self._check_heartbeat_for_the_valve()
+
+    def _check_heartbeat_for_the_valve(self) -> None:
+        """The valve's heartbeat consumer (0x1016:01, written at start-up) is what protects the
+        axis when the daemon dies; it starts watching with the first heartbeat (CiA 301). A
+        daemon that sends none leaves the valve unwatched (killed: the last setpoint stays in
+        effect), one slower than the consumer time trips the valve while running."""
+        every = self.telemetry.heartbeat.every_cycles
+        consumer_ms = self.devices.valve_heartbeat_consumer_ms
+        period_ms = every * self.period_s * 1e3
+        if every == 0 or not period_ms < consumer_ms:
+            got = "0 (no heartbeat)" if every == 0 else f"{period_ms:g} ms"
+            raise ValueError(f"telemetry.heartbeat_period_s: the valve watches the daemon's heartbeat "
+                             f"(devices.canopen.valve_heartbeat_consumer_ms: {consumer_ms} ms), it must come "
+                             f"more often than that, got {got}")
 
     def _heartbeat_state(self, state: DaemonState) -> int:  # noqa: ARG002 -- the NMT state, whatever the daemon's
         return int(NmtState.OPERATIONAL)
@@ -182,10 +197,9 @@ class CanopenCycle(ControlCycle):
             self._monitor_started = True
             mon.start(now_ns)
         mon.check(now_ns)
-        if mon.events != self._monitor_events_seen:
-            self._monitor_events_seen = mon.events
-            assert mon.last is not None
-            self.supervisor.trip(DEVICE_FAULT_CODES[mon.last.kind])
+        event = mon.take_new()  # the first of this cycle's events: a boot-up, not the heartbeat after it
+        if event is not None:
+            self.supervisor.trip(DEVICE_FAULT_CODES[event.kind])
 
     def summary(self) -> dict:
         out = super().summary()
@@ -213,6 +227,10 @@ class CanopenCycle(ControlCycle):
         if not self._window_open:
             self.late_frames += 1
             return
+        if self._enc_fresh:
+            # a second TPDO in one window: one of the two answers another SYNC (a PDO has no
+            # counter to tell which), so the cycle's sample cannot be trusted -- an E2E error
+            self._e2e_errors += 1
         v = ck.values
         # CiA 406 reports no validity of the speed: it is the device's; a sensor fault comes as EMCY
         self._encoder_sample(v[self._i_enc_pos], v[self._i_enc_vel], True, 0)
@@ -224,6 +242,8 @@ class CanopenCycle(ControlCycle):
         if not self._window_open:
             self.late_frames += 1
             return
+        if self._pres_fresh:
+            self._e2e_errors += 1  # as the encoder's: a second TPDO in one window
         v = ck.values
         self._pressure_sample(v[self._i_p1], v[self._i_p2], v[self._i_ps], 0)
 

@@ -13,7 +13,8 @@ Sections (every key optional; defaults are the paper's and the DBC's)::
                  keep_theta_hat (keep the estimate across re-enables)
     trajectory:  name (sine | fast-sine | point-to-point | hold), params (TrajectoryParams)
     sensors:     velocity_source (encoder | estimator), max_counter_jump,
-                 velocity (VelocityObserverParams), spool (SpoolEstimatorParams)
+                 velocity (VelocityObserverParams), spool (SpoolEstimatorParams),
+                 frozen_encoder (FrozenEncoderParams: a stuck encoder -> ENCODER_FROZEN)
     supervisor:  hydrarc.daemon.supervisor.SupervisorConfig (timeouts, budget, limits, auto_enable)
     telemetry:   tracking_period_s, theta_period_s, status_period_s, heartbeat_period_s
                  (null = the DBC's GenMsgCycleTime, 0 = off)
@@ -44,6 +45,7 @@ from hydrarc.canopen_devices import CanopenDevicesConfig
 from hydrarc.config import ConfigError, from_mapping, load_yaml, resolve_config_file, spec
 from hydrarc.daemon.control import CONTROLLER_NAMES, ControllerParams
 from hydrarc.daemon.estimation import SpoolEstimatorParams, VelocityObserverParams
+from hydrarc.daemon.plausibility import FrozenEncoderParams
 from hydrarc.daemon.service.rt import RealtimeConfig
 from hydrarc.daemon.supervisor import SupervisorConfig
 from hydrarc.daemon.trajectory import TRAJECTORY_NAMES, TrajectoryParams
@@ -145,6 +147,7 @@ class SensorInputConfig:
     max_counter_jump: int = spec(2, ge=1, le=14, doc="largest accepted alive-counter step (1 = no frame may be lost)")
     velocity: VelocityObserverParams = VelocityObserverParams()
     spool: SpoolEstimatorParams = SpoolEstimatorParams()
+    frozen_encoder: FrozenEncoderParams = FrozenEncoderParams()  #: hydrarc.daemon.plausibility
 
 
 @dataclass(frozen=True)
@@ -258,10 +261,6 @@ class DaemonConfig:
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 
     def __post_init__(self) -> None:
-        if self.devices.profile == "canopen" and self.loop.timing != "lockstep":
-            # the realtime loop has not run over the CANopen PDOs yet (docs/canopen.md)
-            raise ValueError(f"devices.profile: canopen runs with loop.timing lockstep only so far, "
-                             f"got {self.loop.timing}")
         period = self.loop.period_s
         d_c = self.controller.params.delay_compensation_s
         if not d_c < period:  # the command of a sample must land before the next sample
@@ -347,7 +346,26 @@ def load_daemon_config(path: str | Path | None, overrides: Overrides | None = No
                                                            else "bus.interface")
     _check_interface(cfg.bus.interface, where)
     resolve_dbc_path(cfg, path)
-    return cfg
+    return _resolve_eds_paths(cfg, path)
+
+
+def _resolve_eds_paths(cfg: DaemonConfig, config_path: str | Path | None) -> DaemonConfig:
+    """``devices.canopen.<device>_eds`` relative to the config file's folder, made absolute; a
+    file that does not exist is a :class:`ConfigError` naming the key."""
+    canopen_cfg = cfg.devices.canopen
+    changes: dict[str, Any] = {}
+    for device in ("valve", "encoder", "pressure"):
+        key = f"{device}_eds"
+        try:
+            resolved = resolve_config_file(getattr(canopen_cfg, key), config_path, f"devices.canopen.{key}")
+        except ConfigError as exc:
+            raise ConfigError(f"{config_path}: {exc}" if config_path is not None else str(exc)) from None
+        if resolved is not None:
+            changes[key] = str(resolved.resolve())
+    if not changes:
+        return cfg
+    return dataclasses.replace(cfg, devices=dataclasses.replace(
+        cfg.devices, canopen=dataclasses.replace(canopen_cfg, **changes)))
 
 
 def _check_interface(interface: str, where: str) -> None:

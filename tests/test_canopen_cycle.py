@@ -7,6 +7,7 @@ core's RPDO and heartbeat back to the rig -- the exact frame stream of a lockste
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import pytest
 
@@ -340,6 +341,26 @@ def test_the_valve_falls_to_its_fault_reaction_when_the_daemon_dies():
     assert [fid for fid, _ in emcy] == [M("EMCY_VALVE").frame_id]
 
 
+@pytest.mark.parametrize(("period_s", "got"), [(0.0, "0 (no heartbeat)"), (0.25, "250 ms"), (0.4, "400 ms")])
+def test_a_daemon_heartbeat_the_valves_consumer_cannot_watch_is_refused(period_s, got):
+    """No heartbeat: the consumer never starts (a killed daemon leaves the valve ACTIVE on its last
+    setpoint); one not faster than the consumer time trips the valve while the loop runs."""
+    cfg = daemon_cfg()
+    cfg = dataclasses.replace(cfg, telemetry=dataclasses.replace(cfg.telemetry, heartbeat_period_s=period_s))
+    msg = ("telemetry.heartbeat_period_s: the valve watches the daemon's heartbeat (devices.canopen."
+           f"valve_heartbeat_consumer_ms: 250 ms), it must come more often than that, got {got}")
+    with pytest.raises(ValueError, match=f"^{re.escape(msg)}$"):
+        make(cfg=cfg)
+
+
+def test_a_daemon_heartbeat_faster_than_the_consumer_time_keeps_the_valve_active():
+    cfg = daemon_cfg()
+    cfg = dataclasses.replace(cfg, telemetry=dataclasses.replace(cfg.telemetry, heartbeat_period_s=0.24))
+    ls = make(cfg=cfg)
+    ls.run(1000)
+    assert ls.core.supervisor.state == DaemonState.TRACKING and ls.rig.valve_state == Cia408State.ACTIVE
+
+
 def test_device_heartbeats_are_judged_on_control_time_not_on_the_shells_clock():
     """Lockstep slower than real time (10 ms of wall clock per 1 ms cycle): no heartbeat loss."""
     ls = make()
@@ -377,3 +398,43 @@ def test_operator_reset_clears_the_valves_fault_by_the_reset_edge_then_safe():
         ls.step()
         n += 1
     assert ls.core.supervisor.state == DaemonState.TRACKING and ls.rig.valve_state == Cia408State.ACTIVE
+
+
+def test_a_bootup_in_the_sync_that_also_carries_the_heartbeats_is_latched_as_bootup():
+    """Found by the fault matrix (3 of 100 valve boot-ups latched DEVICE_NMT_STATE): when the
+    reboot falls on a heartbeat SYNC the boot-up message and the PRE-OPERATIONAL heartbeat come
+    in one window; the supervisor must get the cause, the boot-up, not the heartbeat after it."""
+    from hydrarc.emulator.scenario import DeviceFaultInjection, ScenarioConfig
+
+    ecfg = dataclasses.replace(rig_cfg(), scenario=ScenarioConfig(
+        device_faults=(DeviceFaultInjection(at_s=0.599, device="valve", kind="bootup"),)))  # SYNC 600: heartbeats
+    dev = CanopenDevicesConfig(valve_rated_stroke_m=rated_stroke_of(ecfg))
+    core = CanopenCycle(daemon_cfg(), CONTRACT, dev)
+    rig = CanopenRig(ecfg, CONTRACT, heartbeat_consumer_ms=dev.valve_heartbeat_consumer_ms,
+                     valve_status_every_n_sync=dev.valve_status_every_n_sync)
+    ls = Lockstep(core, rig)
+    ls.run(599)
+    assert core.supervisor.state == DaemonState.TRACKING
+    ls.step()
+    mon = core.monitor
+    assert mon.first is not None and mon.first.kind.name == "BOOTUP"
+    assert mon.last is not None and mon.last.kind.name == "NMT_STATE"   # both in this window
+    assert core.in_safe and core.supervisor.fault == FaultCode.DEVICE_BOOTUP
+
+
+def test_a_second_sensor_tpdo_in_one_window_is_an_e2e_error_and_a_run_of_them_goes_safe():
+    """A PDO has no counter: a second ENCODER_TPDO1 (or PRESSURE_TPDO1) in one window means one
+    of the two answers another SYNC (a late one, a duplicate, a forged one), so the window's
+    sample cannot be trusted: each counts into the E2E budget (e2e_budget 10 in 1000 cycles)."""
+    ls = tracking()
+    errors = ls.core._e2e_errors  # noqa: SLF001
+    inject(ls, "ENCODER_TPDO1", (0.0, 0.0))
+    ls.step()
+    assert ls.core._e2e_errors == errors + 1 and ls.core.surplus_frames == 1  # noqa: SLF001
+    inject(ls, "PRESSURE_TPDO1", (5e6, 5e6, 10e6))
+    ls.step()
+    assert ls.core._e2e_errors == errors + 2 and not ls.core.in_safe  # noqa: SLF001
+    for i in range(9):                      # 11 in the window: over the budget of 10
+        inject(ls, "ENCODER_TPDO1", (1e-4 * i, 0.0))  # moving: not a frozen encoder
+        ls.step()
+    assert ls.core.in_safe and ls.core.supervisor.fault == FaultCode.E2E_BUDGET

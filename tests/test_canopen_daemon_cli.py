@@ -125,11 +125,64 @@ def test_an_sdo_abort_at_start_up_is_one_line_exit_1_and_no_sync(tmp_path, emula
 
 @pytest.mark.parametrize(("extra", "timing", "message"), [
     ("    valve_node_id: 17\n", "lockstep", "devices: VALVE_RPDO1 has COB-ID 0x211"),
-    ("", "realtime", "devices.profile: canopen runs with loop.timing lockstep only so far"),
+    ("    valve_node_id: 1\n", "realtime", "devices: node IDs must differ"),
     ("    bogus: 1\n", "lockstep", "devices.canopen.bogus: unknown key"),
+    # the valve's heartbeat consumer would never start (killed daemon: last setpoint stays) or trip while running
+    ("telemetry:\n  heartbeat_period_s: 0.0\n", "lockstep",
+     "telemetry.heartbeat_period_s: the valve watches the daemon's heartbeat "
+     "(devices.canopen.valve_heartbeat_consumer_ms: 250 ms), it must come more often than that, got 0 (no heartbeat)"),
+    ("telemetry:\n  heartbeat_period_s: 0.25\n", "lockstep", "more often than that, got 250 ms"),
 ])
 def test_bad_devices_config_is_one_line_exit_2(tmp_path, capsys, extra, timing, message):
     rc = main(["--config", daemon_yaml(tmp_path, extra, timing), "--interface", "virtual", "--channel", "unused"])
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count("\n") == 1 and err.startswith("hydrarcd: ") and message in err, err
+
+
+def test_a_vendors_eds_by_config_is_used_for_the_start_up(tmp_path, emulated_rig, capsys):
+    """devices.canopen.valve_eds (relative to the config file): the start-up's RemoteNode reads
+    the valve's dictionary from that file."""
+    import shutil
+
+    from hydrarc.canopen_devices import DEVICE_EDS
+
+    (tmp_path / "vendor").mkdir()
+    shutil.copy(DEVICE_EDS["valve"], tmp_path / "vendor" / "moog-like.eds")
+    channel, node = emulated_rig()
+    rc = main(["--config", daemon_yaml(tmp_path, "    valve_eds: vendor/moog-like.eds\n"), "--interface", "virtual",
+               "--channel", channel, "--duration", "0.2"])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "CANopen devices configured (35 SDO writes, each read back)" in err
+
+
+def _eds_without(tmp_path, section: str) -> str:
+    """The packaged valve EDS without the object ``section`` (e.g. 6300) and its sub-entries."""
+    from hydrarc.canopen_devices import DEVICE_EDS
+
+    out, skip = [], False
+    for line in DEVICE_EDS["valve"].read_text().splitlines():
+        if line.startswith("["):
+            skip = line[1:].upper().startswith(section.upper())
+        if not skip:
+            out.append(line)
+    path = tmp_path / f"valve-without-{section}.eds"
+    path.write_text("\n".join(out) + "\n")
+    return path.name
+
+
+@pytest.mark.parametrize(("make_eds", "message"), [
+    (lambda tmp: "missing.eds", "devices.canopen.valve_eds: file not found:"),
+    (lambda tmp: _eds_without(tmp, "6300"), "has no object 0x6300:01 (mapped into VALVE_RPDO1)"),
+    (lambda tmp: _eds_without(tmp, "6043"), "has no object 0x6043:00 (control mode)"),
+    (lambda tmp: (tmp / "garbage.eds").write_bytes(b"\x00\xff[[[\n=") and "garbage.eds", "not a readable EDS"),
+])
+def test_a_bad_vendor_eds_is_one_line_exit_2_before_the_bus(tmp_path, capsys, make_eds, message):
+    name = make_eds(tmp_path)
+    rc = main(["--config", daemon_yaml(tmp_path, f"    valve_eds: {name}\n"), "--interface", "virtual",
+               "--channel", "unused"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and err.startswith("hydrarcd: ") and message in err, err
+
