@@ -33,7 +33,10 @@ TARGETS = {
     "supervisor": ("src/hydrarc/daemon/supervisor.py", ["tests/test_supervisor.py"]),
     "valve_driver": ("src/hydrarc/emulator/valve_driver.py", ["tests/test_valve_driver.py"]),
     "config": ("src/hydrarc/config.py", ["tests/test_config.py", "tests/test_emulator_scenario.py"]),
-    "contract": ("src/hydrarc/dbc/contract.py", ["tests/test_dbc_codec.py", "tests/test_dbc_e2e.py"]),
+    # test_dbc_file: the loader's refusals of bad DBC files; test_canopen_contract: the
+    # unprotected messages (CANopen PDOs) and the CANopen value tables (last: the slowest)
+    "contract": ("src/hydrarc/dbc/contract.py", ["tests/test_dbc_codec.py", "tests/test_dbc_e2e.py",
+                                                  "tests/test_dbc_file.py", "tests/test_canopen_contract.py"]),
 }
 
 
@@ -121,8 +124,6 @@ def main(argv: list[str] | None = None) -> int:
         # loaded machine); "timeout" = the tests hung on the mutant: both noticed it
         killed = len(counts["killed"]) + len(counts["timeout"]) + len(counts["suspicious"])
         n = killed + len(counts["survived"])
-        total_killed += killed
-        total += n
         survivors = []
         for i in counts["survived"]:
             survivors.append(f"--- mutant {i}\n{mutmut(['show', str(i)], env).stdout}")
@@ -131,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
             rekilled, _, alive = recheck(key, STAGE / f"survivors-{key}.txt", env)
             killed += rekilled
             counts["survived"] = alive
+        total_killed += killed  # (after the re-test: it may have added some)
+        total += n
         if n == 0:
             print(f"mutation: {key}: no mutants run (mutmut said: {run.stdout[-500:]} {run.stderr[-500:]})")
             continue
