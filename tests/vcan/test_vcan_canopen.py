@@ -20,7 +20,6 @@ import sys
 import time
 
 import pytest
-import yaml
 
 import vcan_harness as h
 
@@ -35,39 +34,19 @@ EMCY_HEARTBEAT = 0x8130               # CiA 301: life guard / heartbeat error
 IDEAL_SENSORS = {"sensors": {"pressure": {"noise_pa": 0.0}, "spool": {"noise_m": 0.0}}}
 OFFLINE_FACTOR = 2.0                  # as tests/vcan/test_vcan_closed_loop.py
 
-_DB = None
-
 
 def db():
-    global _DB
-    if _DB is None:
-        import cantools
-
-        _DB = cantools.database.load_file(str(CANOPEN_DBC))
-    return _DB
-
-
-def _write(workdir, name: str, base: str, overrides: dict):
-    data = h._merge(yaml.safe_load((h.REPO / "config" / base).read_text()), overrides)
-    path = workdir / name
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
-    return path
+    return h.dbc(CANOPEN_DBC)
 
 
 def start_canopen_rig(workdir):
     """candump, then the CANopen emulator; returns (candump, emulator, tail, daemon.yaml)."""
     workdir.mkdir(parents=True, exist_ok=True)
-    daemon_yaml = _write(workdir, "daemon.yaml", "daemon-canopen.yaml", {
-        "bus": {"interface": "socketcan", "channel": h.CHANNEL},
-        "loop": {"timing": "lockstep", "sensor_timeout_s": h.wall(h.DAEMON_SENSOR_TIMEOUT_S)},
-        "supervisor": {"auto_enable": True},
+    daemon_yaml = h.daemon_config(workdir, {
         "devices": {"canopen": {"sdo_timeout_s": min(10.0, h.wall(0.5)),
                                 "operational_timeout_s": min(60.0, h.wall(2.0))}},
-    })
-    emulator_yaml = _write(workdir, "emulator.yaml", "emulator-canopen.yaml", h._merge(IDEAL_SENSORS, {
-        "bus": {"interface": "socketcan", "channel": h.CHANNEL},
-        "timing": {"mode": "lockstep", "lockstep_wall_timeout_s": h.wall(h.EMULATOR_BUS_SILENCE_S)},
-    }))
+    }, base="daemon-canopen.yaml")
+    emulator_yaml = h.emulator_config(workdir, IDEAL_SENSORS, base="emulator-canopen.yaml")
     log_path = workdir / "run.log"
     dump = h.Candump(workdir, log_path).start()
     emulator = h.Proc("hydrarc-emulator", h.loop_argv([h.BIN / "hydrarc-emulator", "--config", emulator_yaml]),

@@ -22,6 +22,7 @@ is a timeout (fail-safe within the valve driver's command timeout, SAFE within t
 from __future__ import annotations
 
 import errno
+import functools
 import os
 import re
 import shutil
@@ -327,9 +328,10 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def daemon_config(workdir: Path, overrides: dict | None = None, name: str = "daemon.yaml") -> Path:
-    """``config/daemon.yaml`` for socketcan ``CHANNEL``, lock-step, auto-enable, scaled timeouts."""
-    data = yaml.safe_load((REPO / "config" / "daemon.yaml").read_text())
+def daemon_config(workdir: Path, overrides: dict | None = None, name: str = "daemon.yaml",
+                  base: str = "daemon.yaml") -> Path:
+    """``config/<base>`` for socketcan ``CHANNEL``, lock-step, auto-enable, scaled timeouts."""
+    data = yaml.safe_load((REPO / "config" / base).read_text())
     data = _merge(data, {
         "bus": {"interface": "socketcan", "channel": CHANNEL},
         "loop": {"timing": "lockstep", "sensor_timeout_s": wall(DAEMON_SENSOR_TIMEOUT_S)},
@@ -345,9 +347,10 @@ def daemon_config(workdir: Path, overrides: dict | None = None, name: str = "dae
     return path
 
 
-def emulator_config(workdir: Path, overrides: dict | None = None, name: str = "emulator.yaml") -> Path:
-    """``config/emulator.yaml`` for socketcan ``CHANNEL``, lock-step, scaled bus-silence timeout."""
-    data = yaml.safe_load((REPO / "config" / "emulator.yaml").read_text())
+def emulator_config(workdir: Path, overrides: dict | None = None, name: str = "emulator.yaml",
+                    base: str = "emulator.yaml") -> Path:
+    """``config/<base>`` for socketcan ``CHANNEL``, lock-step, scaled bus-silence timeout."""
+    data = yaml.safe_load((REPO / "config" / base).read_text())
     data = _merge(data, {
         "bus": {"interface": "socketcan", "channel": CHANNEL},
         "timing": {"mode": "lockstep", "lockstep_wall_timeout_s": wall(EMULATOR_BUS_SILENCE_S)},
@@ -478,17 +481,12 @@ def run_timeout_s(duration_s: float) -> float:
 # ---------------------------------------------------------------------------------------------
 # Decoding (cantools against dbc/hydrarc.dbc: independent of the project's own codecs)
 
-_DB = None
+@functools.cache
+def dbc(path: Path = DBC_PATH):
+    """The DBC at ``path`` (default dbc/hydrarc.dbc) loaded once with cantools."""
+    import cantools
 
-
-def dbc():
-    """The DBC loaded once with cantools."""
-    global _DB
-    if _DB is None:
-        import cantools
-
-        _DB = cantools.database.load_file(str(DBC_PATH))
-    return _DB
+    return cantools.database.load_file(str(path))
 
 
 def contract_ids() -> dict[int, str]:
