@@ -19,7 +19,10 @@ benchmarks/daemon_realtime.py ``--stall-ms``): :class:`Stall` ``(at_ns, duration
 target ``daemon`` (the daemon's next bus call returns only after the stall), ``emulator`` (the
 node receives nothing and does no idle work during it; what the daemon sent meanwhile reaches
 it together at the stall's end, each frame with its send time as its receive time, as a kernel
-socket queue with receive timestamps) or ``both``.
+socket queue with receive timestamps) or ``both``. Where the daemon is stopped: ``point``
+``recv`` (its next bus read, as above) or ``clock`` (its next clock read: a preemption anywhere in
+the code, e.g. between the loop's lateness check and the read of the SYNC's send time -- the
+``SIGSTOP`` that lands between two instructions).
 """
 
 from __future__ import annotations
@@ -61,10 +64,13 @@ class Stall:
     at_ns: int
     duration_ns: int
     target: str = "both"
+    point: str = "recv"  #: the daemon stops at its next ``recv`` (bus read) or its next ``clock`` read
 
     def __post_init__(self) -> None:
         if self.target not in ("daemon", "emulator", "both"):
             raise ValueError(f"Stall.target: {self.target!r} (daemon, emulator or both)")
+        if self.point not in ("recv", "clock"):
+            raise ValueError(f"Stall.point: {self.point!r} (recv or clock)")
 
 
 class World:
@@ -88,7 +94,8 @@ class World:
         self.stalls = 0
         # planned stalls, in time order: the daemon's (taken at its next bus call) and the node's
         plan = sorted(stalls, key=lambda st: st.at_ns)
-        self._daemon_stalls = [st for st in plan if st.target in ("daemon", "both")]
+        self._daemon_stalls = [st for st in plan if st.target in ("daemon", "both") and st.point == "recv"]
+        self._clock_stalls = [st for st in plan if st.target in ("daemon", "both") and st.point == "clock"]
         self._node_stalls = [(st.at_ns, st.at_ns + st.duration_ns) for st in plan if st.target in ("emulator", "both")]
         self._node_inbox: list[tuple[can.Message, int]] = []  # received by a stalled node, with their times
         self.daemon_stalls_taken: list[tuple[int, int]] = []  #: (start, end) of each planned daemon stall [ns]
@@ -96,6 +103,8 @@ class World:
     # the clocks
     def daemon_clock(self) -> int:
         self.now_ns += self.model.tick_ns
+        if self._clock_stalls and self._clock_stalls[0].at_ns <= self.now_ns:
+            self._daemon_stall(self._clock_stalls)  # stopped right before this read returns
         return self.now_ns
 
     def node_clock(self) -> int:
@@ -191,9 +200,10 @@ class World:
             self._answer_frames = 0
         self.node.handle(copy, self.now_ns)
 
-    def _daemon_stall(self) -> None:
+    def _daemon_stall(self, plan: list[Stall] | None = None) -> None:
         """A planned daemon stall that is due: the daemon's time jumps over it."""
-        plan = self._daemon_stalls
+        if plan is None:
+            plan = self._daemon_stalls
         while plan and plan[0].at_ns <= self.now_ns:
             st = plan.pop(0)
             end = max(self.now_ns, st.at_ns + st.duration_ns)
