@@ -484,7 +484,9 @@ class DaemonLoop:
         if deadline_ns is None:
             payload = core.compute(timebase.lockstep(k, t_in))
         else:
-            next_deadline = deadline_ns + self.period_ns
+            # the first deadline after the SYNC: the next one, or a later one when the SYNC went
+            # out more than a period late (a preemption between the lateness check and its send)
+            next_deadline = timebase.next_deadline_ns(deadline_ns, t_sync)
             payload = core.compute(timebase.realtime(k, t_sync, self._t_origin_ns, next_deadline, t_in))
         t_core = clock()
         if (deadline_ns is not None and timebase.on_sync and core.command_drives

@@ -229,3 +229,29 @@ def test_stale_tpdos_past_the_next_sync_are_kept_out_by_the_devices_synchronous_
     assert with_window["state"] == "TRACKING" and with_window["max_abs_error_m"] < 60e-6
     assert without["max_abs_error_m"] > 2 * with_window["max_abs_error_m"]
     assert with_window["duplicate_samples"] == 0 < without["duplicate_samples"]
+
+
+def test_a_stall_between_the_lateness_check_and_the_sync_is_ridden_through(run_factory):
+    """Issue 19's NONFINITE_OUTPUT after a 3.3 ms host gap in the 120-s CANopen realtime run: a
+    preemption after the loop's lateness check sends the SYNC late, the horizon to the nominal
+    next deadline (already past) was negative and the law's output NaN. Now the first deadline
+    after the SYNC (TimeBase.next_deadline_ns): 12 such stalls of 2-5 ms of both processes over
+    the sine, never SAFE, no device fault. As tests/test_stall_ride_through.py."""
+    probe = run_factory(TimingModel(stall_rate=0.0), 1)
+    probe.loop.run(1)
+    t0 = probe.loop._t_origin_ns  # noqa: SLF001 -- the loop's first deadline
+    plan = [Stall(t0 + (500 + i * 263) * MS + 2 * probe.world.model.tick_ns, (2, 3, 4, 5)[i % 4] * MS, "both",
+                  point="clock") for i in range(12)]
+    ref = run_factory(TimingModel(stall_rate=0.0), 1)
+    ref.loop.run(3800)
+    r = run_factory(TimingModel(stall_rate=0.0), 1, stalls=plan)
+    states = []
+    r.loop.on_cycle = lambda core: states.append(core.supervisor.state)
+    result = r.loop.run(3800)
+    s = r.core.summary()
+    taken = [a for a, _ in r.world.daemon_stalls_taken]
+    assert len(taken) == len(plan) and sum(a == st.at_ns for a, st in zip(taken, plan)) >= 9, taken
+    assert r.loop.timing.max_jitter_ns >= 5 * MS
+    assert result.reason == "duration" and s["state"] == "TRACKING" and s["fault"] == "NONE", s
+    assert all(st != st.SAFE for st in states) and s["device_faults"] == {}
+    assert s["max_abs_error_m"] <= 1.5 * ref.core.summary()["max_abs_error_m"]

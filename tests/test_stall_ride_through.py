@@ -205,3 +205,63 @@ def test_after_a_watchdog_safe_an_operator_reset_tracks_again():
     assert max(errors_after) <= 1.5 * ref_error, (max(errors_after), ref_error)
     # never saturated: the law answered a small distance, not the sine's offset 48 mm away
     assert max(currents_after) < 0.5 * r.dcfg.controller.params.current_limit_a
+
+
+#: where the loop reads the SYNC's send time on the simulated clock: its deadline + 2 ticks (the
+#: spin's last read, then the lateness check's read, then this one) in most cycles
+SYNC_READ_OFFSET_NS = 2 * MODEL.tick_ns
+
+
+def late_sync_plan(t_origin_ns: int, target: str, n: int = 16, every_ms: int = 263,
+                   first_ms: int = 500) -> list[Stall]:
+    """``n`` stalls of 2, 3, 4 and 5 ms at the daemon's clock read of a SYNC's send time --
+    after the loop's lateness check, so that the SYNC goes out the stall's length late -- every
+    ``every_ms`` cycles (a prime: the stalls fall at ever other phases of the 4-s sine)."""
+    return [Stall(t_origin_ns + (first_ms + i * every_ms) * MS + SYNC_READ_OFFSET_NS, (2, 3, 4, 5)[i % 4] * MS,
+                  target, point="clock") for i in range(n)]
+
+
+def _origin() -> int:
+    r = NativeRun([])
+    r.loop.run(1)
+    return r.loop._t_origin_ns  # noqa: SLF001 -- the loop's first deadline, control time 0
+
+
+@pytest.mark.parametrize("target", ["both", "daemon"])
+def test_a_stall_between_the_lateness_check_and_the_sync_is_ridden_through(target):
+    """Issue 19's NONFINITE_OUTPUT after 2-5 ms host gaps (3 in the 600-s realtime run, 1 in the
+    CANopen one: every cycle whose SYNC left more than a period after its deadline). A
+    preemption after the loop's lateness check sends the SYNC late; the command's deadline was
+    the nominal next one, already past, so the horizon to it was negative, the law refused it
+    (NaN) and the supervisor went SAFE. The horizon is now to the first deadline after the SYNC
+    (TimeBase.next_deadline_ns): 16 such stalls of 2-5 ms over the sine, never SAFE."""
+    plan = late_sync_plan(_origin(), target)
+    ref = NativeRun([])
+    ref.loop.run(4800)
+    r = NativeRun(plan)
+    result = r.loop.run(4800)
+    s = r.core.summary()
+    assert result.reason == "duration"
+    # the stalls struck where planned: at the SYNC read itself, its SYNC sent that late (a few
+    # cycles read it a tick later, after a drawn compute tail: the stall struck just before)
+    taken = [a for a, _ in r.world.daemon_stalls_taken]
+    assert len(taken) == len(plan) and sum(a == st.at_ns for a, st in zip(taken, plan)) >= 12, taken
+    assert r.loop.timing.max_jitter_ns >= 5 * MS
+    assert r.safe_faults == [] and s["state"] == "TRACKING" and s["fault"] == "NONE", (r.states, s)
+    assert s["max_abs_error_m"] <= 1.5 * ref.core.summary()["max_abs_error_m"]
+    assert r.node.timeout_events == []
+
+
+def test_stalls_at_any_clock_read_are_ridden_through():
+    """2-5 ms stalls of both processes at the daemon's next clock read, at 16 phases of the
+    period (in the spin, the sample wait, the compute, before the command's send) and of the
+    sine: never SAFE, no valve timeout."""
+    t0 = _origin()
+    plan = [Stall(t0 + (500 + i * 263) * MS + (i * 61_000) % MS, (2, 3, 4, 5)[i % 4] * MS, "both", point="clock")
+            for i in range(16)]
+    r = NativeRun(plan)
+    r.loop.run(4800)
+    s = r.core.summary()
+    assert len(r.world.daemon_stalls_taken) == 16
+    assert r.safe_faults == [] and s["state"] == "TRACKING", (r.states, s)
+    assert r.node.timeout_events == []

@@ -52,8 +52,23 @@ class TimeBase:
         """Cycle ``k`` of a lockstep run: control time ``k T``, the nominal horizon."""
         return CycleTime(k * self.period_s, self.nominal_horizon_s, self.control_ns(k), now_ns)
 
+    def next_deadline_ns(self, deadline_ns: int, t_sync_ns: int) -> int:
+        """The first deadline on the grid of ``deadline_ns`` after the SYNC sent at ``t_sync_ns``:
+        where the command of that SYNC can act (on-sync). Normally the next one; after a
+        preemption between the loop's lateness check and the SYNC's send (a host stall of
+        1-5 ms there) a later one -- the loop drops the slots that passed meanwhile -- never
+        one at or before the SYNC (a horizon <= 0 is no prediction: the law refuses it with a
+        NaN, and the supervisor went SAFE, NONFINITE_OUTPUT, issue 19)."""
+        nxt = deadline_ns + self.period_ns
+        if nxt <= t_sync_ns:
+            nxt += ((t_sync_ns - nxt) // self.period_ns + 1) * self.period_ns
+        return nxt
+
     def realtime(self, k: int, t_sync_ns: int, t_origin_ns: int, next_deadline_ns: int, now_ns: int) -> CycleTime:
         """Cycle ``k`` of the realtime loop: SYNC sent at ``t_sync_ns`` on the clock whose control
-        time 0 is ``t_origin_ns``; on-sync its command acts at ``next_deadline_ns``."""
+        time 0 is ``t_origin_ns``; on-sync its command acts at ``next_deadline_ns`` (moved to the
+        first deadline after the SYNC, :meth:`next_deadline_ns`, when it is not after it)."""
+        if next_deadline_ns <= t_sync_ns:
+            next_deadline_ns = self.next_deadline_ns(next_deadline_ns - self.period_ns, t_sync_ns)
         horizon_s = (next_deadline_ns - t_sync_ns) * 1e-9 if self.on_sync else self.nominal_horizon_s
         return CycleTime((t_sync_ns - t_origin_ns) * 1e-9, horizon_s, self.control_ns(k), now_ns)
