@@ -764,7 +764,8 @@ def analyse(out: Path, result: dict) -> dict:
         "emulator_side": {"SYNC": emu["SYNC"], "VALVE_CMD": emu["VALVE_CMD"], "cycles": emu["cycles"],
                           "valve_state_at_end": emu["valve_state"], "send_errors": emu["send_errors"],
                           "syncs_superseded": emu.get("syncs_superseded"),
-                          "syncs_read_late": emu.get("syncs_read_late")},
+                          "syncs_read_late": emu.get("syncs_read_late"),
+                          "tpdos_out_of_window": emu.get("tpdos_out_of_window")},
         "max_abs_error_m": summary.get("max_abs_error_m"), "rms_error_m": summary.get("rms_error_m"),
         "final_state": summary.get("state"), "final_fault": summary.get("fault"),
         "daemon_cpu_share": result["daemon_cpu_s"] / max(1e-9, result["daemon_wall_s"]),
@@ -810,7 +811,9 @@ def analyse(out: Path, result: dict) -> dict:
           f"VALVE_CMD lost {es['VALVE_CMD']['lost']} rejected {es['VALVE_CMD']['rejected'] or {}} (alive-counter "
           f"gaps: an outage of a multiple of 15 frames is invisible to them); SYNCs never answered "
           f"{unanswered} of {n}; after a stall, older SYNCs left unanswered {es['syncs_superseded']}, "
-          f"read too late to answer {es['syncs_read_late']}")
+          f"read too late to answer {es['syncs_read_late']}"
+          + (f"; TPDOs past the synchronous window (0x1007), not sent {es['tpdos_out_of_window']}"
+             if es.get("tpdos_out_of_window") is not None else ""))
 
     # -- the host probe, the gaps and their causes ------------------------------------------------
     probe = result.get("probe")

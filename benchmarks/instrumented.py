@@ -130,6 +130,7 @@ def _emulator_stats(self) -> dict:
     """The receive counters and the valve's end state of either profile's node."""
     stats: dict = {"syncs_superseded": getattr(self, "syncs_superseded", None),
                    "syncs_read_late": getattr(self, "syncs_read_late", None),
+                   "tpdos_out_of_window": getattr(self, "tpdos_out_of_window", None),
                    "send_errors": self.send_errors}
     if hasattr(self, "sync_checker"):  # native EmulatorNode
         for name, ck in (("SYNC", self.sync_checker), ("VALVE_CMD", self.cmd_checker)):

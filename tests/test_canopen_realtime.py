@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 
+import can
 import pytest
 
 from hydrarc.canbus import BusConfig
@@ -255,3 +256,36 @@ def test_a_stall_between_the_lateness_check_and_the_sync_is_ridden_through(run_f
     assert result.reason == "duration" and s["state"] == "TRACKING" and s["fault"] == "NONE", s
     assert all(st != st.SAFE for st in states) and s["device_faults"] == {}
     assert s["max_abs_error_m"] <= 1.5 * ref.core.summary()["max_abs_error_m"]
+
+
+def test_a_tpdo_past_the_synchronous_window_is_not_sent(run_factory):
+    """CiA 301 0x1007 on the emulated devices: a node preempted between its read of a SYNC and
+    its TPDOs' send (the stale samples of the 120-s CANopen realtime run, 44 and 96 um: a TPDO
+    carries no counter, so one sent a period late is taken for the next SYNC's sample) sends
+    none later than ``sync_window_us`` after the SYNC's receive time; within it, all of them."""
+    r = run_factory(IDEAL, 0)
+    r.loop.run(300)
+    node, world = r.node, r.world
+    window_ns = r.devices.sync_window_us * 1000
+    sent: list[int] = []
+    send = node._send  # noqa: SLF001
+
+    def record(frame_id, payload):
+        sent.append(frame_id)
+        send(frame_id, payload)
+
+    node._send = record  # noqa: SLF001
+    sync = can.Message(arbitration_id=CONTRACT.message("SYNC").frame_id, is_extended_id=False, dlc=1, data=[7])
+    tpdo_ids = {CONTRACT.message(n).frame_id for n in ("ENCODER_TPDO1", "PRESSURE_TPDO1")}
+    for delay_ns, expect in ((window_ns // 2, True), (window_ns + 100_000, False)):
+        sent.clear()
+        late = node.tpdos_out_of_window
+        t_rx = world.now_ns
+        reads = itertools.count()
+        # read on time (its first clock read, the check of a starved read), then preempted
+        # ``delay_ns`` after the SYNC's receive before its TPDOs go out
+        node._clock_ns = lambda d=delay_ns, t=t_rx: t + (100_000 if next(reads) == 0 else d)  # noqa: SLF001
+        node.handle(sync, t_rx)
+        assert (tpdo_ids <= set(sent)) is expect, (delay_ns, sent)
+        assert (node.tpdos_out_of_window > late) is not expect
+        world.elapse(MS)

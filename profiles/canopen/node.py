@@ -221,6 +221,11 @@ class CanopenEmulatorNode:
         self.pdo_length_errors = 0
         self.syncs_superseded = 0   #: realtime: SYNCs whose TPDOs were not sent, a newer one already received
         self.syncs_read_late = 0    #: realtime: SYNCs whose TPDOs were not sent, read > 3/4 of a period after arrival
+        #: realtime: synchronous TPDOs not sent because their send came later than the synchronous
+        #: window 0x1007 (``devices.sync_window_us``) after their SYNC's receive time (CiA 301: the
+        #: device discards them) -- the node preempted between its read of the SYNC and the send
+        self.tpdos_out_of_window = 0
+        self._sync_window_ns = devices.sync_window_us * 1000
         self.period_ns = round(cfg.timing.period_s * 1e9)
         #: realtime on the real clock: a frame's time is its kernel receive timestamp
         self.rx_timestamps = self.realtime and clock_ns is time.monotonic_ns
@@ -461,6 +466,12 @@ class CanopenEmulatorNode:
                 payload = dev.payload(p)
                 if tt == 0 and payload == t.last:
                     continue  # acyclic synchronous: only when the values changed
+                if self.realtime and self._clock_ns() - self._last_sync_wall_ns > self._sync_window_ns:
+                    # past the synchronous window (0x1007): a TPDO without a counter sent now would
+                    # reach the daemon after its next SYNC and be taken for that one's sample (the
+                    # 44 and 96 um errors of the 120-s CANopen realtime run, issue 19)
+                    self.tpdos_out_of_window += 1
+                    continue
             elif tt >= 252 and tt < 254:
                 t.latest = dev.payload(p) if dev.sampled else t.latest
                 continue
