@@ -910,6 +910,11 @@ def analyse(out: Path, result: dict) -> dict:
         print(f"daemon's own --timing-json: compute law p50/p99/max {own['compute_law_us']['p50_us']} / "
               f"{own['compute_law_us']['p99_us']} / {own['compute_law_us']['max_us']} us, deadline misses "
               f"{own['deadline_misses']} ({own['skipped_cycles']} skipped slots)")
+        wl = own.get("wake_late_us")
+        if wl and wl.get("n"):
+            print(f"idle wait's wake-up after the spin's start (deadline - spin_s): p50/p99/p99.9/max "
+                  f"{wl['p50_us']} / {wl['p99_us']} / {wl['p999_us']} / {wl['max_us']:.1f} us (the spin covers it "
+                  f"when p99.9 < spin_s)")
     print(f"time in TRACKING: {100 * slots_tracking / max(1, slots_total):.3f} % of {slots_total} slots "
           f"({slots_tracking * period_ns / 1e9:.3f} of {slots_total * period_ns / 1e9:.3f} s)")
     print(f"tracking (TRACKING {tracking.sum()} of {n} cycles): max |e| {_um(summary.get('max_abs_error_m'))}, "

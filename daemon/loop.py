@@ -430,8 +430,11 @@ class DaemonLoop:
             self._receive_until(deadline - spin_ns, stop_when_complete=False)
             if self._stop:
                 break
-            while clock() < deadline:
-                pass
+            t = clock()
+            if t >= deadline - spin_ns:  # (else the wait ended early: a stop request)
+                self.timing.wake_late.add(t - deadline + spin_ns)
+            while t < deadline:
+                t = clock()
             self._drain()  # frames queued during the spin belong to the previous cycle
             late = clock() - deadline
             if late > self.watchdog_ns:

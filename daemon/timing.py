@@ -105,6 +105,10 @@ class LoopTiming:
     cycle: TimingHistogram = field(default_factory=TimingHistogram)
     start_late: TimingHistogram = field(default_factory=TimingHistogram)
     period_jitter: TimingHistogram = field(default_factory=TimingHistogram)
+    #: realtime: when the idle wait (``bus.recv``) returned, after the spin's start ``deadline -
+    #: spin_s`` -- the wake-up latency the spin has to cover (its p99.9 well under ``spin_s``: the
+    #: spin is long enough; the spin is the loop's largest CPU cost, issue 19)
+    wake_late: TimingHistogram = field(default_factory=TimingHistogram)
     records: TimingRecords | None = None
     _last_late_ns: int | None = field(default=None, init=False, repr=False)  # the previous start lateness
 
@@ -126,6 +130,7 @@ class LoopTiming:
             "core_compute_law_us": self.core_law.report(), "cycle_us": self.cycle.report(),
             "start_late_us": self.start_late.report() if mode == "realtime" else None,
             "period_jitter_us": self.period_jitter.report() if mode == "realtime" else None,
+            "wake_late_us": self.wake_late.report() if mode == "realtime" else None,
             "histogram_resolution_us": 1.0,
         }
 
