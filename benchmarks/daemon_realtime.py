@@ -308,9 +308,9 @@ class HostProbe:
     run: its wake-up lateness with timestamps (CLOCK_MONOTONIC, the daemon's clock), so that a
     gap of the daemon is attributed to the host (the probe was late too) or to the project."""
 
-    def __init__(self, out: Path, cpu: int | None, threshold_us: float) -> None:
-        self.out, self.cpu, self.threshold_us = out, cpu, threshold_us
-        self.path = out / "probe.txt"
+    def __init__(self, out: Path, cpu: int | None, threshold_us: float, name: str = "probe") -> None:
+        self.out, self.cpu, self.threshold_us, self.name = out, cpu, threshold_us, name
+        self.path = out / f"{name}.txt"
         self.proc: subprocess.Popen | None = None
         self.note = ""
 
@@ -327,7 +327,7 @@ class HostProbe:
         cmd = [str(exe), str(self.path), "1000", str(int(self.threshold_us)), "99"]
         if self.cpu is not None:
             cmd = ["taskset", "-c", str(self.cpu)] + cmd
-        with open(self.out / "probe.log", "w") as log:  # the child keeps its own descriptor
+        with open(self.out / f"{self.name}.log", "w") as log:  # the child keeps its own descriptor
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=log)
 
     def close(self) -> None:
@@ -350,7 +350,7 @@ class HostProbe:
         rows = np.array([[int(x) for x in ln.split()] for ln in lines[1:]], dtype=np.int64).reshape(-1, 2)
         return {"wakeups": int(info["wakeups"]), "max_ns": int(info["max_ns"]), "over_1ms": int(info["over_1ms"]),
                 "policy": info["policy"], "t_ns": rows[:, 0], "late_ns": rows[:, 1], "note": self.note,
-                "log": (self.out / "probe.log").read_text().strip()}
+                "log": (self.out / f"{self.name}.log").read_text().strip()}
 
 
 class StallInjector(threading.Thread):
@@ -540,6 +540,13 @@ def run(args, interface: str, channel: str, out: Path) -> dict:
     probe = None if args.no_probe else HostProbe(out, daemon_cpu, args.probe_threshold_us)
     if probe is not None:
         probe.start()
+    # the same probe on the emulator's own CPU (split placement): a silence of the emulated
+    # sensors (ENCODER_TIMEOUT, E2E_BUDGET after counter jumps) while the host stopped that CPU is
+    # the stand-in rig's, not the daemon's (real nodes do not share the daemon's host)
+    emu_probe = None
+    if probe is not None and emulator_cpu is not None and emulator_cpu != daemon_cpu:
+        emu_probe = HostProbe(out, emulator_cpu, args.probe_threshold_us, name="probe-emulator")
+        emu_probe.start()
     t_emu0 = time.monotonic()
     emu = subprocess.Popen(emu_cmd, cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                            stderr=subprocess.PIPE, text=True)
@@ -603,10 +610,13 @@ def run(args, interface: str, channel: str, out: Path) -> dict:
         emu_reader.join(timeout=5)
         if probe is not None:
             probe.close()
+        if emu_probe is not None:
+            emu_probe.close()
     result["emulator_exit"] = emu.returncode
     result["stalls"] = injector.done if injector is not None else []
     result["recovery"] = recovery.actions if recovery is not None else []
     result["probe"] = probe.read() if probe is not None else None
+    result["probe_emulator"] = emu_probe.read() if emu_probe is not None else None
     result["rt_share"] = rt_share
     result["rt_throttling_lines_after"] = _rt_throttling_lines()
     if emu_rusage is not None:
@@ -652,6 +662,9 @@ GAP_NS = 1_000_000
 HOST_LATE_NS = 500_000
 #: how far before a SAFE entry the probe and the gaps are looked at [ns]
 EPISODE_LOOKBACK_NS = 20_000_000
+#: SAFE faults of a silence of the emulated sensors: with the probe on the emulator's CPU late in
+#: the look-back, such an episode is ``host-emulator`` (the stand-in rig stalled), not ``own``
+EMULATOR_SILENCE_FAULTS = frozenset({"ENCODER_TIMEOUT", "PRESSURE_TIMEOUT", "VALVE_STATUS_TIMEOUT", "E2E_BUDGET"})
 
 
 def _overlaps(a0: int, a1: int, intervals) -> list:
@@ -864,6 +877,18 @@ def analyse(out: Path, result: dict) -> dict:
     if probe and "t_ns" in probe:
         host_iv = list(zip((probe["t_ns"] - probe["late_ns"]).tolist(), probe["t_ns"].tolist(),
                            probe["late_ns"].tolist(), strict=True))
+    emu_probe = result.get("probe_emulator")
+    emu_iv = []
+    if emu_probe and "t_ns" in emu_probe:
+        emu_iv = list(zip((emu_probe["t_ns"] - emu_probe["late_ns"]).tolist(), emu_probe["t_ns"].tolist(),
+                          emu_probe["late_ns"].tolist(), strict=True))
+        el = emu_probe["late_ns"]
+        figures["probe_emulator"] = {"wakeups": emu_probe["wakeups"], "max_ms": round(emu_probe["max_ns"] / 1e6, 3),
+                                     "over_1ms": emu_probe["over_1ms"], "over_5ms": int(np.sum(el > 5_000_000)),
+                                     "over_10ms": int(np.sum(el > 10_000_000))}
+        pe = figures["probe_emulator"]
+        print(f"host probe on the emulator's CPU: {pe['wakeups']} wake-ups, max {pe['max_ms']:.2f} ms late, "
+              f"> 1 ms {pe['over_1ms']}, > 5 ms {pe['over_5ms']}, > 10 ms {pe['over_10ms']}")
     episodes = []
     for i in entries:
         rest = tracking[i:]
@@ -877,20 +902,26 @@ def analyse(out: Path, result: dict) -> dict:
         share = rts.share_before(t_in) if rts is not None and cause == "host" else None
         if share is not None and share >= RT_THROTTLE_SHARE:
             cause = "own"  # RT throttling
-        ep = {"rt_share": share, "t_s": round(float(t_rel_s[i]), 3), "fault": FaultCode(int(fault_col[i])).name,
+        emu_late = max((iv[2] for iv in _overlaps(*window, emu_iv)), default=0)
+        if cause == "own" and emu_late > HOST_LATE_NS and FaultCode(int(fault_col[i])).name in EMULATOR_SILENCE_FAULTS:
+            cause = "host-emulator"  # the host stopped the emulator's CPU: the stand-in sensors fell silent
+        ep = {"rt_share": share, "probe_emulator_late_ms": round(emu_late / 1e6, 3),
+              "t_s": round(float(t_rel_s[i]), 3), "fault": FaultCode(int(fault_col[i])).name,
               "cycles_to_tracking": int(j - i) if j < n else None,
               "s_to_tracking": round(float(t_rel_s[j] - t_rel_s[i]), 3) if j < n else None,
               "probe_late_ms": round(probe_late / 1e6, 3), "cause": cause,
               "gap_before_ms": max((g["gap_ms"] for g in near), default=0.0)}
         episodes.append(ep)
     figures["safe_episodes"] = episodes
-    print(f"SAFE episodes {len(episodes)} (host {sum(e['cause'] == 'host' for e in episodes)}, own "
+    print(f"SAFE episodes {len(episodes)} (host {sum(e['cause'] == 'host' for e in episodes)}, host-emulator "
+          f"{sum(e['cause'] == 'host-emulator' for e in episodes)}, own "
           f"{sum(e['cause'] == 'own' for e in episodes)}, injected {sum(e['cause'] == 'injected' for e in episodes)})"
           + (f"; control-socket actions {len(result.get('recovery') or [])}"
              if result.get("recovery") is not None else ""))
     for e in episodes[:20]:
         print(f"  {e['t_s']:9.3f} s {e['fault']:18s} gap before {e['gap_before_ms']:.2f} ms, probe late "
-              f"{e['probe_late_ms']:.2f} ms -> {e['cause']}; TRACKING again after "
+              f"{e['probe_late_ms']:.2f} ms (emulator's CPU {e['probe_emulator_late_ms']:.2f} ms) -> {e['cause']}; "
+              "TRACKING again after "
               + (f"{e['cycles_to_tracking']} cycles ({e['s_to_tracking']:.3f} s)" if e["cycles_to_tracking"] is not None
                  else "never (to the end)"))
     if len(episodes) > 20:
