@@ -265,3 +265,24 @@ def test_stalls_at_any_clock_read_are_ridden_through():
     assert len(r.world.daemon_stalls_taken) == 16
     assert r.safe_faults == [] and s["state"] == "TRACKING", (r.states, s)
     assert r.node.timeout_events == []
+
+
+def test_a_daemon_stall_right_before_a_command_is_ridden_through_up_to_the_valve_timeout_less_an_interval():
+    """Issue 19's VALVE_FAILSAFE of ``--stall-ms 3,6,9 --stall-target both``: a 9 ms stall that
+    struck in a compute, just before its command. The valve's gap without commands is then the
+    stall plus the interval since the previous command (a command leaves at its SYNC + the
+    samples' arrival + the compute: 0.6-1.5 ms apart here), so a 10 ms command timeout rides
+    through stalls up to 10 ms less that interval, not up to the loop watchdog's 10 ms: 8.5 ms
+    of the daemon alone at the read right before 8 successive commands -- never SAFE, no valve
+    timeout, the valve's longest command gap under its timeout. (9.2 ms there trips the valve
+    after a 1.47 ms interval: riding every stall < watchdog_s needs a command timeout of
+    watchdog_s + the longest interval.)"""
+    ref = NativeRun([])
+    ref.loop.run(560)
+    for k in range(500, 508):
+        r = NativeRun([Stall(ref.cmd_times[k], int(8.5 * MS), "daemon", point="clock")])
+        r.loop.run(560)
+        assert r.world.daemon_stalls_taken[0][0] == ref.cmd_times[k]
+        gap = max(b - a for a, b in zip(r.cmd_times, r.cmd_times[1:]))
+        assert r.safe_faults == [] and r.node.timeout_events == [], (k, r.states, r.node.timeout_events)
+        assert 8.5 * MS < gap < round(r.ecfg.valve_driver.command_timeout_s * 1e9), (k, gap)
