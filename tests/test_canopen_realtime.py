@@ -251,7 +251,7 @@ def test_a_stall_between_the_lateness_check_and_the_sync_is_ridden_through(run_f
     result = r.loop.run(3800)
     s = r.core.summary()
     taken = [a for a, _ in r.world.daemon_stalls_taken]
-    assert len(taken) == len(plan) and sum(a == st.at_ns for a, st in zip(taken, plan)) >= 9, taken
+    assert len(taken) == len(plan) and sum(a == st.at_ns for a, st in zip(taken, plan, strict=True)) >= 9, taken
     assert r.loop.timing.max_jitter_ns >= 5 * MS
     assert result.reason == "duration" and s["state"] == "TRACKING" and s["fault"] == "NONE", s
     assert all(st != st.SAFE for st in states) and s["device_faults"] == {}
@@ -284,7 +284,7 @@ def test_a_tpdo_past_the_synchronous_window_is_not_sent(run_factory):
         reads = itertools.count()
         # read on time (its first clock read, the check of a starved read), then preempted
         # ``delay_ns`` after the SYNC's receive before its TPDOs go out
-        node._clock_ns = lambda d=delay_ns, t=t_rx: t + (100_000 if next(reads) == 0 else d)  # noqa: SLF001
+        node._clock_ns = lambda d=delay_ns, t=t_rx, n=reads: t + (100_000 if next(n) == 0 else d)  # noqa: SLF001
         node.handle(sync, t_rx)
         assert (tpdo_ids <= set(sent)) is expect, (delay_ns, sent)
         assert (node.tpdos_out_of_window > late) is not expect

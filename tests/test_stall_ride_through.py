@@ -14,6 +14,7 @@ no wall clock, no scheduling. The CANopen counterparts are in tests/test_canopen
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from pathlib import Path
 
 import pytest
@@ -245,7 +246,7 @@ def test_a_stall_between_the_lateness_check_and_the_sync_is_ridden_through(targe
     # the stalls struck where planned: at the SYNC read itself, its SYNC sent that late (a few
     # cycles read it a tick later, after a drawn compute tail: the stall struck just before)
     taken = [a for a, _ in r.world.daemon_stalls_taken]
-    assert len(taken) == len(plan) and sum(a == st.at_ns for a, st in zip(taken, plan)) >= 12, taken
+    assert len(taken) == len(plan) and sum(a == st.at_ns for a, st in zip(taken, plan, strict=True)) >= 12, taken
     assert r.loop.timing.max_jitter_ns >= 5 * MS
     assert r.safe_faults == [] and s["state"] == "TRACKING" and s["fault"] == "NONE", (r.states, s)
     assert s["max_abs_error_m"] <= 1.5 * ref.core.summary()["max_abs_error_m"]
@@ -283,6 +284,6 @@ def test_a_daemon_stall_right_before_a_command_is_ridden_through_up_to_the_valve
         r = NativeRun([Stall(ref.cmd_times[k], int(8.5 * MS), "daemon", point="clock")])
         r.loop.run(560)
         assert r.world.daemon_stalls_taken[0][0] == ref.cmd_times[k]
-        gap = max(b - a for a, b in zip(r.cmd_times, r.cmd_times[1:]))
+        gap = max(b - a for a, b in itertools.pairwise(r.cmd_times))
         assert r.safe_faults == [] and r.node.timeout_events == [], (k, r.states, r.node.timeout_events)
         assert 8.5 * MS < gap < round(r.ecfg.valve_driver.command_timeout_s * 1e9), (k, gap)
