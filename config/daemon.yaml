@@ -20,9 +20,9 @@ loop:
   sample_window_s: 0.0008       # realtime: wait at most this long after SYNC for the cycle's samples
   command_guard_s: 5.0e-5       # realtime, on-sync: a driving VALVE_CMD not out this long before the next
                                 # SYNC is withheld (the valve keeps the previous one; the law knows)
-  spin_s: 0.0001                # realtime: busy-wait before each deadline (sleep in bus.recv before that): covers
-                                # the wake-up of that sleep (SCHED_FIFO: > 0.2 ms in 0.03 % of wake-ups); the
-                                # spin is the loop's largest CPU cost (RT throttling at 95 % of a CPU)
+  spin_s: 0.0002                # realtime: busy-wait before each deadline (sleep in bus.recv before that); the
+                                # loop's largest CPU cost (RT throttling at 95 % of a CPU): the idle wait's
+                                # wake-up (timing wake_late_us) tells how much of it is needed
   max_start_late_s: 0.0004      # realtime: a SYNC later than this after its deadline is dropped (wait for the next)
   watchdog_s: 0.01              # realtime: a cycle starting this late -> SAFE (FaultCode WATCHDOG)
   duration_s: null              # null: run until SIGTERM/SIGINT; --duration overrides

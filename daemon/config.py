@@ -93,7 +93,7 @@ class LoopConfig:
     command_guard_s: float = spec(
         5e-5, ge=0.0, doc="realtime, on-sync: a VALVE_CMD not ready this long before the next SYNC is "
                           "withheld (the valve keeps the previous one, the law knows) [s]")
-    spin_s: float = spec(0.0001, ge=0.0, doc="realtime: busy-wait this long before each deadline [s]")
+    spin_s: float = spec(0.0002, ge=0.0, doc="realtime: busy-wait this long before each deadline [s]")
     max_start_late_s: float = spec(
         0.0004, gt=0.0, doc="realtime: a SYNC that would go out later than this after its deadline is not "
                             "sent; the loop waits for the next deadline (the slot counts as skipped) [s]")
