@@ -59,6 +59,7 @@ class Master:
         # the barrier: a frame sent after the emulator's answers reaches the master after them
         self._aux = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
         self._barriers = 0
+        self.sync_counter = 0  # the counter of the last SYNC sent with one
         self.net.subscribe(0x7FF, self._seen)
         for device, node_id in IDS.items():
             node = canopen.RemoteNode(node_id, canopen.import_od(str(DEVICE_EDS[device]), node_id))
@@ -133,14 +134,18 @@ def start(master: Master, rig, node_id: int = 0) -> None:
     wait_for(lambda: all(state(rig, d) == NmtState.OPERATIONAL for d in devices), "NMT start")
 
 
-def syncs(master: Master, rig, n: int, counter: bool = False) -> None:
-    """``n`` SYNCs (DLC 0 unless ``counter``), each waited for until the emulator took it."""
-    for k in range(n):
+def syncs(master: Master, rig, n: int, counter: bool = False, overflow: int = 240) -> None:
+    """``n`` SYNCs (DLC 0 unless ``counter``: the master's counter, on from its last SYNC, 1 ..
+    ``overflow``), each waited for until the emulator took (or refused) it."""
+    for _ in range(n):
         served = rig.node.syncs_served
         ignored = rig.node.ignored_syncs
-        master.net.sync.transmit(k % 240 + 1 if counter else None)
-        wait_for(lambda s=served, i=ignored: rig.node.syncs_served > s or rig.node.ignored_syncs > i,
-                 "the SYNC served")
+        bad = rig.node.bad_syncs
+        if counter:
+            master.sync_counter = master.sync_counter % overflow + 1
+        master.net.sync.transmit(master.sync_counter if counter else None)
+        wait_for(lambda s=served, i=ignored, b=bad: rig.node.syncs_served > s or rig.node.ignored_syncs > i
+                 or rig.node.bad_syncs > b, "the SYNC served (or refused)")
     master.barrier()
 
 
@@ -163,6 +168,8 @@ def test_a_sync_without_counter_gets_every_devices_tpdo(bench):
 def test_sync_with_counter_and_its_overflow_and_a_bad_sync_length(bench):
     master, rig = bench
     set_cyclic(master, "encoder")
+    for device in IDS:                     # a master that sends the counter says so first (0x1019)
+        master.sdo(device, 0x1019).raw = 240
     start(master, rig, IDS["encoder"])
     syncs(master, rig, 245, counter=True)  # 1..240, then 1..5 again
     assert master.count(0x1A0) == 245
@@ -176,6 +183,68 @@ def test_sync_with_counter_and_its_overflow_and_a_bad_sync_length(bench):
     assert master.sdo("encoder", 0x1003, 1).raw == 0x8240 and master.sdo("encoder", 0x1001).raw == 0x11
 
 
+def test_a_sync_whose_length_disagrees_with_0x1019_is_no_sync_and_an_emcy_8240(bench):
+    """CiA 301 §7.2.5 (and CANopenNode's CO_SYNC.c): 0x1019 = 0, a SYNC has no data; 0x1019 =
+    2..240, one byte, the counter. The other length is refused by that device alone."""
+    master, rig = bench
+    for device in IDS:
+        set_cyclic(master, device)
+    master.sdo("encoder", 0x1019).raw = 16        # the encoder expects the counter 1..16
+    start(master, rig)
+    syncs(master, rig, 3)                         # DLC 0: valve and transducer take it, the encoder not
+    assert (master.count(0x190), master.count(0x1A0), master.count(0x1B0)) == (3, 0, 3)
+    assert master.count(0xA0) == 1 and master.count(0x90) == master.count(0xB0) == 0   # once, until a good one
+    assert struct.unpack_from("<HB", master.last(0xA0)) == (0x8240, 0x11)
+    syncs(master, rig, 20, counter=True)          # counter 1..20: now only the encoder takes them
+    assert (master.count(0x190), master.count(0x1A0), master.count(0x1B0)) == (3, 16, 3)  # 17..20 > 16
+    assert master.count(0x90) == master.count(0xB0) == 1 and master.count(0xA0) == 2
+    assert all(struct.unpack_from("<H", master.last(cob))[0] == 0x8240 for cob in (0x90, 0xA0, 0xB0))
+    # an SDO write of 0x1019 takes effect at once: back to no counter
+    master.sdo("encoder", 0x1019).raw = 0
+    syncs(master, rig, 2)
+    assert (master.count(0x190), master.count(0x1A0), master.count(0x1B0)) == (5, 18, 5)
+
+
+def test_sync_start_value_first_tpdo_at_that_counter_then_every_nth(bench):
+    """CiA 301 0x18xx:06: with a counter SYNC (0x1019 > 0) a TPDO of type n is first sent at the
+    SYNC whose counter equals the start value, then every n-th SYNC; 0 or no counter: not used.
+    Written only while the PDO is invalid (else 0x06090030), 0..240."""
+    master, rig = bench
+    enc = lambda i, s=0: master.sdo("encoder", i, s)  # noqa: E731
+    with pytest.raises(canopen.SdoAbortedError) as exc:
+        enc(0x1800, 6).raw = 3                       # the PDO exists
+    assert exc.value.code == 0x06090030
+    enc(0x1800, 1).raw = 0x800001A0
+    with pytest.raises(canopen.SdoAbortedError) as exc:
+        enc(0x1800, 6).raw = 241
+    assert exc.value.code == 0x06090030
+    enc(0x1800, 2).raw = 4
+    enc(0x1800, 6).raw = 7
+    enc(0x1800, 1).raw = 0x1A0
+    assert enc(0x1800, 6).raw == 7 and enc(0x1800, 0).raw == 6
+    set_cyclic(master, "pressure")
+    for device in ("encoder", "pressure"):
+        master.sdo(device, 0x1019).raw = 20
+    start(master, rig)
+    sent_at = []
+    for k in range(1, 41):                           # counters 1..20, 1..20
+        n = master.count(0x1A0)
+        syncs(master, rig, 1, counter=True, overflow=20)
+        if master.count(0x1A0) > n:
+            sent_at.append((k - 1) % 20 + 1)
+    # first at counter 7, then every 4th SYNC: 11, 15, 19, (20 wraps) 3, 7, ...
+    assert sent_at == [7, 11, 15, 19, 3, 7, 11, 15, 19]
+    # without a counter SYNC the start value is not used: every 4th SYNC from the start
+    master.nmt(0x80, IDS["encoder"])
+    wait_for(lambda: state(rig, "encoder") == NmtState.PRE_OPERATIONAL, "pre-operational")
+    enc(0x1019).raw = 0
+    master.sdo("pressure", 0x1019).raw = 0
+    master.clear()
+    start(master, rig, IDS["encoder"])
+    syncs(master, rig, 8)
+    assert master.count(0x1A0) == 2
+
+
 def test_canopen_sync_producer_alone_makes_all_three_send_and_nmt_stopped_stops_them(bench):
     master, rig = bench
     for device in IDS:
@@ -187,7 +256,8 @@ def test_canopen_sync_producer_alone_makes_all_three_send_and_nmt_stopped_stops_
         wait_for(lambda: all(master.count(0x180 + i) >= 10 for i in IDS.values()), "TPDOs of all three")
         master.net.nmt.state = "STOPPED"
         wait_for(lambda: all(state(rig, d) == NmtState.STOPPED for d in IDS), "NMT stop")
-        cycles = rig.node.rig.cycles
+        master.barrier()   # every TPDO sent before the stop has reached the master (a loaded
+        cycles = rig.node.rig.cycles   # machine may leave several in its notifier's queue)
         counts = {i: master.count(0x180 + i) for i in IDS.values()}
         wait_for(lambda: rig.node.rig.cycles >= cycles + 20, "SYNCs go on")
         master.barrier()

@@ -61,7 +61,7 @@ def test_plan_configures_every_pdo_by_the_cia301_procedure():
     plan = startup_plan(CFG)
     valve_tpdo = [(w.index, w.subindex, w.value) for w in plan if w.device == "valve" and w.index in (0x1800, 0x1A00)]
     assert valve_tpdo == [
-        (0x1800, 1, 0x80000190), (0x1800, 2, 5), (0x1A00, 0, 0),
+        (0x1800, 1, 0x80000190), (0x1800, 2, 5), (0x1800, 6, 5), (0x1A00, 0, 0),
         (0x1A00, 1, 0x60410010), (0x1A00, 2, 0x63010110), (0x1A00, 0, 2), (0x1800, 1, 0x190)]
     pressure_map = [w.value for w in plan if w.device == "pressure" and w.index == 0x1A00 and w.subindex]
     assert pressure_map == [0x71300110, 0x71300210, 0x71300310]
@@ -75,6 +75,20 @@ def test_plan_sets_heartbeats_and_the_valve_modes():
     assert plan[("valve", 0x6042, 0)] == 1                 # setpoint via bus
     assert plan[("valve", 0x6043, 0)] == 2                 # spool position, closed loop
     assert plan[("valve", 0x1400, 2)] == 1                 # RPDO on every SYNC
+
+
+def test_plan_writes_the_sync_counter_overflow_first_and_the_valve_tpdos_sync_start():
+    plan = startup_plan(CFG)
+    for device in ("valve", "encoder", "pressure"):
+        mine = [w for w in plan if w.device == device]
+        # the daemon's SYNC carries the counter 1..240: each device is told so before anything else
+        assert (mine[0].index, mine[0].subindex, mine[0].value) == (0x1019, 0, CFG.sync_counter_overflow)
+    starts = {(w.device, w.index): w.value for w in plan if w.subindex == 6}
+    # every 5th SYNC, first at the counter 5: the counter values the daemon expects it on
+    assert starts == {("valve", 0x1800): CFG.valve_status_every_n_sync}
+    every_sync = CanopenDevicesConfig(valve_status_every_n_sync=1, sync_counter_overflow=16)
+    assert not [w for w in startup_plan(every_sync) if w.subindex == 6]
+    assert {w.value for w in startup_plan(every_sync) if w.index == 0x1019} == {16}
 
 
 def test_pdos_agree_with_the_dbc():
@@ -150,7 +164,7 @@ def test_a_missing_device_is_a_one_line_timeout(rig):
     with pytest.raises(StartupError) as exc:
         configure_devices(daemon_net, CanopenDevicesConfig(sdo_timeout_s=0.2))
     msg = str(exc.value)
-    assert "\n" not in msg and msg.startswith("node 48 (pressure): no SDO answer writing 0x1800:01")
+    assert "\n" not in msg and msg.startswith("node 48 (pressure): no SDO answer writing 0x1019:00")
 
 
 def test_emulated_device_refuses_what_a_device_cannot_do(rig):

@@ -24,9 +24,11 @@ The object dictionary drives the devices (CiA 301 §7.2, §7.4.8):
 * **NMT states obeyed, each device on its own**: PDOs only in OPERATIONAL, SDO in
   PRE-OPERATIONAL and OPERATIONAL, nothing but NMT in STOPPED; a device sends its TPDOs whatever
   the other devices' states;
-* **SYNC with and without counter** (DLC 0, or DLC 1 with the counter 1..240 of 0x1019); any other
-  length is no SYNC and each device sends EMCY 0x8240 (unexpected SYNC data length) once until a
-  good SYNC comes;
+* **SYNC with and without counter, as each device's 0x1019 says** (CiA 301 §7.2.5): 0x1019 = 0,
+  a SYNC has DLC 0; 0x1019 = 2..240, DLC 1 with the counter 1..0x1019. A SYNC of the other length
+  (or a counter outside that range) is no SYNC for that device, which sends EMCY 0x8240
+  (unexpected SYNC data length) once until a good SYNC comes -- as CANopenNode's CO_SYNC.c does;
+  the devices that take it go on. A master that sends the counter writes 0x1019 first;
 * **heartbeat producer** every 0x1017 ms (re-read when written) with the device's NMT state, on
   emulator time (lockstep: plant time; realtime: the clock), on a silent bus on the wall clock,
   before the first SYNC from the slaves' own (wall-clock) timers; **heartbeat consumer** of the
@@ -96,7 +98,7 @@ _REAL32 = struct.Struct("<f")  # generic (bit 0) + communication error (bit 4)
 class _Tpdo:
     """A TPDO's parameters and what its transmission type needs remembered."""
 
-    __slots__ = ("params", "syncs", "last", "last_sent_ns", "latest")
+    __slots__ = ("params", "syncs", "last", "last_sent_ns", "latest", "waiting_start")
 
     def __init__(self, params: PdoParams) -> None:
         self.params = params
@@ -104,6 +106,7 @@ class _Tpdo:
         self.last: bytes | None = None   # the payload sent last (types 0, 254, 255: on change)
         self.last_sent_ns: int | None = None
         self.latest: bytes | None = None  # sampled at the last SYNC (type 252: sent on RTR)
+        self.waiting_start = False       # types 1..240: waiting for the SYNC start value (0x18xx:06)
 
 
 class _Device:
@@ -126,6 +129,14 @@ class _Device:
         self.pending: list[tuple[PdoParams, bytes]] = []  # synchronous RPDOs for the next SYNC
         self.sampled = False
         self.bad_sync_reported = False
+        self.sync_overflow = 0         # 0x1019: 0 SYNC without counter, 2..240 with the counter 1..this
+
+    def takes_sync(self, data: bytes, dlc: int) -> bool:
+        """A frame on the SYNC COB-ID is a SYNC for this device (CiA 301 §7.2.5, 0x1019)."""
+        overflow = self.sync_overflow
+        if not overflow:
+            return dlc == 0
+        return dlc == 1 and 1 <= data[0] <= overflow
 
     def refresh(self) -> bool:
         """Re-read the PDO parameters and 0x1017 if they (or the NMT state) changed; True if so."""
@@ -135,6 +146,7 @@ class _Device:
             return False
         with slave.lock:
             self.seen = seen
+            self.sync_overflow = slave.value(0x1019, 0) if 0x1019 in slave.node.object_dictionary else 0
             old = {t.params.comm_index: t for t in self.tpdos}
             self.tpdos = []
             self.rpdos = []
@@ -142,9 +154,15 @@ class _Device:
                 params = slave.pdo(comm)
                 if comm >= 0x1800:
                     t = _Tpdo(params)
+                    # the SYNC start value counts only with a counter SYNC (0x1019 > 0)
+                    t.waiting_start = bool(params.sync_start and self.sync_overflow
+                                           and 1 <= params.transmission_type <= 240)
                     prev = old.get(comm)
                     if prev is not None and slave.state == NmtState.OPERATIONAL:
                         t.last, t.last_sent_ns = prev.last, prev.last_sent_ns
+                        if prev.params.transmission_type == params.transmission_type \
+                                and prev.params.sync_start == params.sync_start:
+                            t.syncs, t.waiting_start = prev.syncs, prev.waiting_start  # running on
                     self.tpdos.append(t)
                 else:
                     self.rpdos.append(params)
@@ -369,14 +387,16 @@ class CanopenEmulatorNode:
                     self._send(p.cob_id, payload)
 
     def _on_sync(self, data: bytes, dlc: int, wall_ns: int | None, answer: bool = True) -> None:
-        if not (dlc == 0 or dlc == 1 and 1 <= data[0] <= 240):
+        takers = [dev for dev in self._dev.values() if dev.takes_sync(data, dlc)]
+        if len(takers) < len(self._dev):
             self.bad_syncs += 1
-            for dev in self._dev.values():  # CiA 301: not a SYNC; one EMCY until a good one
-                if not dev.bad_sync_reported and dev.slave.state in (NmtState.PRE_OPERATIONAL,
-                                                                     NmtState.OPERATIONAL):
+            for dev in self._dev.values():  # CiA 301: not a SYNC for it; one EMCY until a good one
+                if dev not in takers and not dev.bad_sync_reported \
+                        and dev.slave.state in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL):
                     dev.bad_sync_reported = True
                     self._emcy(dev, EMCY_SYNC_LENGTH)
-            return
+            if not takers:
+                return
         counter = data[0] if dlc else 0
         if self.rig is None:
             if not any(s.state == NmtState.OPERATIONAL for s in self.slaves.values()):
@@ -386,7 +406,7 @@ class CanopenEmulatorNode:
         rig = self.rig
         now = self._clock_ns() if wall_ns is None else wall_ns
         self._last_sync_wall_ns = now
-        for dev in self._dev.values():
+        for dev in takers:
             dev.bad_sync_reported = False
             for params, payload in dev.pending:
                 self._write_rpdo(dev, params, payload)
@@ -412,6 +432,8 @@ class CanopenEmulatorNode:
             sampled = self._by_sample_id.get(frame_id)
             if sampled is not None:  # a sample: into the device's object dictionary
                 dev = sampled
+                if dev not in takers:
+                    continue  # not a SYNC for this device: it latches nothing
                 offset = 0
                 put = dev.slave.put
                 for index, sub, n in dev.sample:
@@ -436,22 +458,30 @@ class CanopenEmulatorNode:
             answer = False
         elif not answer:
             self.syncs_superseded += 1
-        for dev in self._dev.values():
+        for dev in takers:
             if dev.slave.state == NmtState.OPERATIONAL:
-                self._transmit(dev, t_ns, answer)
+                self._transmit(dev, t_ns, answer, counter)
         self._heartbeats(t_ns, wall=False)
         self.syncs_served += 1
 
-    def _transmit(self, dev: _Device, t_ns: int, send: bool = True) -> None:
-        """The device's TPDOs at this SYNC, each as its transmission type says; without ``send``
-        (a superseded or starved SYNC, :meth:`serve_backlog`) the SYNC is counted, nothing sent."""
+    def _transmit(self, dev: _Device, t_ns: int, send: bool = True, counter: int = 0) -> None:
+        """The device's TPDOs at this SYNC (``counter``: its counter, 0 without), each as its
+        transmission type says; without ``send`` (a superseded or starved SYNC,
+        :meth:`serve_backlog`) the SYNC is counted, nothing sent."""
         for t in dev.tpdos:
             p = t.params
             if not p.valid or not p.length:
                 continue
             tt = p.transmission_type
             if tt <= 240:
-                if tt:
+                if tt and t.waiting_start:
+                    # CiA 301 0x18xx:06: first sent at the SYNC whose counter is the start value
+                    # (CANopenNode's CO_TPDO_process), then every tt-th SYNC
+                    if counter != p.sync_start:
+                        continue
+                    t.waiting_start = False
+                    t.syncs = 0
+                elif tt:
                     t.syncs += 1
                     if t.syncs < tt:
                         continue

@@ -3,8 +3,13 @@
 :func:`startup_plan` turns :class:`~.config.CanopenDevicesConfig` into the ordered SDO writes that
 the daemon's start-up (:mod:`.startup`) performs, each read back:
 
-* every PDO per the CiA 301 procedure: COB-ID invalid (bit 31), transmission type, mapping count
-  0, the mapping entries, the mapping count, COB-ID valid;
+* the synchronous counter overflow value 0x1019 of every device, first: the daemon's SYNC carries
+  the counter 1..``sync_counter_overflow``, and a CiA 301 device takes a SYNC of one data byte
+  only when its 0x1019 says so (else EMCY 0x8240, unexpected SYNC data length);
+* every PDO per the CiA 301 procedure: COB-ID invalid (bit 31), transmission type, (a TPDO sent
+  every n-th SYNC, n > 1: the SYNC start value 0x18xx:06 = n, so that it answers the SYNCs whose
+  counter is a multiple of n whenever the device was started), mapping count 0, the mapping
+  entries, the mapping count, COB-ID valid;
 * the producer heartbeat time 0x1017 of every device;
 * the valve's heartbeat consumer 0x1016:01 watching the daemon's heartbeat (its own fault
   reaction when the daemon dies), device mode 0x6042 (setpoint via bus) and control mode 0x6043
@@ -29,7 +34,8 @@ class PdoSpec:
     """One PDO of a device: its DBC message, COB-ID, transmission type and mapping entries.
 
     ``comm_index`` is 0x1400 (RPDO1) or 0x1800 (TPDO1); the mapping is at ``comm_index + 0x200``.
-    Each mapping entry is ``(index, subindex, bit length)``.
+    Each mapping entry is ``(index, subindex, bit length)``. ``sync_start``: a TPDO's SYNC start
+    value (0x18xx:06), 0 not written.
     """
 
     device: str
@@ -38,6 +44,7 @@ class PdoSpec:
     cob_id: int
     transmission_type: int
     mapping: tuple[tuple[int, int, int], ...]
+    sync_start: int = 0
 
     @property
     def mapping_index(self) -> int:
@@ -54,7 +61,8 @@ def device_pdos(cfg: CanopenDevicesConfig) -> tuple[PdoSpec, ...]:
     return (
         PdoSpec("valve", "VALVE_RPDO1", 0x1400, 0x200 + v, 1, ((0x6040, 0, 16), (0x6300, 1, 16))),
         PdoSpec("valve", "VALVE_TPDO1", 0x1800, 0x180 + v, cfg.valve_status_every_n_sync,
-                ((0x6041, 0, 16), (0x6301, 1, 16))),
+                ((0x6041, 0, 16), (0x6301, 1, 16)),
+                cfg.valve_status_every_n_sync if cfg.valve_status_every_n_sync > 1 else 0),
         PdoSpec("encoder", "ENCODER_TPDO1", 0x1800, 0x180 + e, 1, ((0x6004, 0, 32), (0x6030, 1, 16))),
         PdoSpec("pressure", "PRESSURE_TPDO1", 0x1800, 0x180 + p, 1,
                 ((0x7130, 1, 16), (0x7130, 2, 16), (0x7130, 3, 16))),
@@ -81,8 +89,10 @@ def _pdo_writes(pdo: PdoSpec, node_id: int) -> list[SdoWrite]:
     kind = "RPDO1" if pdo.comm_index == 0x1400 else "TPDO1"
     d, c, m = pdo.device, pdo.comm_index, pdo.mapping_index
     out = [SdoWrite(d, node_id, c, 1, pdo.cob_id | COB_ID_INVALID, f"{kind} COB-ID, invalid"),
-           SdoWrite(d, node_id, c, 2, pdo.transmission_type, f"{kind} transmission type"),
-           SdoWrite(d, node_id, m, 0, 0, f"{kind} mapping count, 0")]
+           SdoWrite(d, node_id, c, 2, pdo.transmission_type, f"{kind} transmission type")]
+    if pdo.sync_start:
+        out.append(SdoWrite(d, node_id, c, 6, pdo.sync_start, f"{kind} SYNC start value"))
+    out.append(SdoWrite(d, node_id, m, 0, 0, f"{kind} mapping count, 0"))
     for i, (index, sub, bits) in enumerate(pdo.mapping, start=1):
         out.append(SdoWrite(d, node_id, m, i, (index << 16) | (sub << 8) | bits,
                             f"{kind} mapping {i}: 0x{index:04X}:{sub:02X}, {bits} bit"))
@@ -97,6 +107,8 @@ def startup_plan(cfg: CanopenDevicesConfig) -> tuple[SdoWrite, ...]:
     pdos = device_pdos(cfg)
     for device in ("valve", "encoder", "pressure"):
         node_id = cfg.node_id(device)
+        out.append(SdoWrite(device, node_id, 0x1019, 0, cfg.sync_counter_overflow,
+                            f"synchronous counter overflow value, {cfg.sync_counter_overflow}"))
         for pdo in pdos:
             if pdo.device == device:
                 out += _pdo_writes(pdo, node_id)

@@ -19,6 +19,8 @@ package does not:
   - a mapping entry naming an object that does not exist, is not mappable, has another length
     or is not byte-aligned: 0x06040041; a mapping longer than 8 bytes: 0x06040042;
   - a PDO transmission type 241..251 (reserved): 0x06090030;
+  - a TPDO SYNC start value (0x18xx:06) written while the PDO exists or above 240: 0x06090030
+    (CANopenNode's OD_write_18xx);
   - 0x1005 other than 0x80 (the emulated devices consume SYNC 0x80, they do not produce one),
     0x1019 of 1 or above 240: 0x06090030;
   - 0x1003:00 other than 0 (only 0 clears the error history): 0x06090030;
@@ -104,10 +106,10 @@ class PdoParams:
     ``mapping``: ``(index, subindex, length in bytes)`` per mapped object, in order."""
 
     __slots__ = ("comm_index", "cob_id", "valid", "rtr_allowed", "transmission_type", "inhibit_100us",
-                 "event_timer_ms", "mapping", "length")
+                 "event_timer_ms", "sync_start", "mapping", "length")
 
     def __init__(self, comm_index: int, cob_id: int, transmission_type: int, inhibit_100us: int,
-                 event_timer_ms: int, mapping: tuple[tuple[int, int, int], ...]) -> None:
+                 event_timer_ms: int, mapping: tuple[tuple[int, int, int], ...], sync_start: int = 0) -> None:
         self.comm_index = comm_index
         self.cob_id = cob_id & 0x7FF
         self.valid = not cob_id & _COB_ID_INVALID
@@ -115,6 +117,7 @@ class PdoParams:
         self.transmission_type = transmission_type
         self.inhibit_100us = inhibit_100us
         self.event_timer_ms = event_timer_ms
+        self.sync_start = sync_start  #: TPDO 0x18xx:06, 0: not used
         self.mapping = mapping
         self.length = sum(n for _, _, n in mapping)
 
@@ -305,7 +308,7 @@ class EmulatedSlave:
             return self.value(comm_index, s) if s in subs else default
 
         return PdoParams(comm_index, self.value(comm_index, 1), sub_or(2, 255), sub_or(3, 0), sub_or(5, 0),
-                         tuple(mapping))
+                         tuple(mapping), sub_or(6, 0) if comm_index >= 0x1800 else 0)
 
     # -- errors -----------------------------------------------------------------------------------
 
@@ -357,7 +360,7 @@ class EmulatedSlave:
         if index == 0x1003:  # 0 clears the history
             for sub in list(self.node.data_store.get(0x1003, {})):
                 del self.node.data_store[0x1003][sub]
-        if index in _PDO_PARAMS or index in (0x1016, 0x1017, 0x1029):
+        if index in _PDO_PARAMS or index in (0x1016, 0x1017, 0x1019, 0x1029):
             self.generation += 1
         self.writes.append((index, subindex, value))
 
@@ -375,6 +378,8 @@ class EmulatedSlave:
                 raise SdoAbortedError(ABORT_VALUE_RANGE)  # a COB-ID that NMT, SYNC or heartbeats own
             if subindex == 2 and 241 <= value <= 251:
                 raise SdoAbortedError(ABORT_VALUE_RANGE)
+            if subindex == 6 and index >= 0x1800 and (pdo_valid or value > 240):
+                raise SdoAbortedError(ABORT_VALUE_RANGE)  # SYNC start value: only while invalid, 0..240
             return
         if pdo_valid:
             raise SdoAbortedError(ABORT_PARAMETER_INCOMPATIBLE)  # the mapping only while the PDO is invalid
