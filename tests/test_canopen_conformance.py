@@ -48,22 +48,29 @@ def wait_for(predicate, what: str, ceiling_s: float = CEILING_S) -> None:
 
 
 class Master:
-    """The ``canopen`` package as the master, and the frames it has seen, by COB-ID."""
+    """The ``canopen`` package as the master, and the frames it has seen, by COB-ID.
 
-    def __init__(self, channel: str) -> None:
-        self.net = canopen.Network()
-        self.net.connect(interface="virtual", channel=channel, receive_own_messages=False)
+    ``interface``: python-can's ``virtual`` (in process; :meth:`barrier` available) or another
+    (``socketcan`` in the VM stage, tests/vcan/test_vcan_canopen_conformance.py), every
+    ``can.Bus`` argument explicit; ``sdo_timeout_s``: the SDO client's response ceiling."""
+
+    def __init__(self, channel: str, interface: str = "virtual", sdo_timeout_s: float = CEILING_S) -> None:
+        bus = can.Bus(interface=interface, channel=channel, receive_own_messages=False, ignore_config=True)
+        self.net = canopen.Network(bus)
+        self.net.connect()
         self.frames: dict[int, list[bytes]] = defaultdict(list)
         self._lock = threading.Lock()
         self.nodes = {}
         # the barrier: a frame sent after the emulator's answers reaches the master after them
-        self._aux = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        # (python-can's virtual bus delivers at send time, in order; a real bus promises no such thing)
+        self._aux = can.Bus(interface="virtual", channel=channel, receive_own_messages=False,
+                            ignore_config=True) if interface == "virtual" else None
         self._barriers = 0
         self.sync_counter = 0  # the counter of the last SYNC sent with one
         self.net.subscribe(0x7FF, self._seen)
         for device, node_id in IDS.items():
             node = canopen.RemoteNode(node_id, canopen.import_od(str(DEVICE_EDS[device]), node_id))
-            node.sdo.RESPONSE_TIMEOUT = CEILING_S
+            node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
             self.net.add_node(node)
             self.nodes[device] = node
             for cob in (0x180 + node_id, 0x280 + node_id, 0x80 + node_id, 0x700 + node_id):
@@ -74,14 +81,16 @@ class Master:
             self.frames[can_id].append(bytes(data))
 
     def barrier(self) -> None:
-        """Every frame sent before now has reached the master's callbacks."""
+        """Every frame sent before now has reached the master's callbacks (virtual bus only)."""
+        assert self._aux is not None, "no barrier on a real bus: wait for a frame sent after"
         self._barriers += 1
         self._aux.send(can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False))
         n = self._barriers
         wait_for(lambda: self.count(0x7FF) >= n, "the barrier frame")
 
     def close(self) -> None:
-        self._aux.shutdown()
+        if self._aux is not None:
+            self._aux.shutdown()
         self.net.disconnect()
 
     def count(self, cob: int) -> int:

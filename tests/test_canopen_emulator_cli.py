@@ -156,6 +156,7 @@ def test_a_silent_bus_runs_the_valves_heartbeat_consumer_and_the_heartbeats_on_t
         # what the daemon's start-up writes (tests/test_canopen_startup.py covers the SDOs)
         valve.node.set_data(0x1016, 1, (0x0001_00FA).to_bytes(4, "little"))   # watch node 1, 250 ms
         for slave in node.slaves.values():
+            slave.node.set_data(0x1019, 0, (240).to_bytes(1, "little"))  # the daemon's SYNC counter 1..240
             slave.node.set_data(0x1017, 0, (100).to_bytes(2, "little"))
             slave.node.nmt.state = "OPERATIONAL"
         m = CONTRACT.message
