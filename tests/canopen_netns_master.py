@@ -38,7 +38,7 @@ def main() -> int:
             return len(frames[cob])
 
     for node_id in IDS.values():
-        for cob in (0x180 + node_id, 0x700 + node_id):  # TPDO1, heartbeat
+        for cob in (0x180 + node_id, 0x80 + node_id, 0x700 + node_id):  # TPDO1, EMCY, heartbeat
             net.subscribe(cob, seen)
     emulator = subprocess.Popen([str(Path(sys.executable).parent / "hydrarc-emulator"), "--config",
                                  str(REPO / "config" / "emulator-canopen.yaml"), "--interface", "udp_multicast",
@@ -65,10 +65,22 @@ def main() -> int:
         while not all(count(0x180 + i) >= 20 for i in IDS.values()) and time.monotonic() < deadline:
             time.sleep(0.01)
         out["tpdos_running"] = {d: count(0x180 + i) for d, i in IDS.items()}
-        # the TPDOs' values against SDO uploads: SYNC paused (the OD changes only at a SYNC), the
-        # last SYNC's answers given a moment to arrive
+        # the TPDOs' values against SDO uploads, SYNC paused (the OD changes only at a SYNC) behind
+        # a strict barrier: the producer's thread ended (no SYNC after this), then a frame on the
+        # SYNC COB-ID of the wrong length -- no SYNC, so the OD stays, but each device answers it
+        # with EMCY 0x8240 from the thread and socket that sent every TPDO: once the transducer's
+        # (the last device served) is in, so is every TPDO of every SYNC before it
+        task = net.sync._task
         net.sync.stop()
-        time.sleep(0.2)
+        thread = getattr(getattr(task, "_task", None), "thread", None)  # python-can's sender thread
+        if thread is not None:
+            thread.join(30)
+        emcy_before = count(0xB0)
+        net.send_message(0x80, b"\x00\x00")
+        deadline = time.monotonic() + 60
+        while count(0xB0) == emcy_before and time.monotonic() < deadline:
+            time.sleep(0.01)
+        out["barrier_emcy"] = [f.hex() for f in frames[0xB0][emcy_before:]]
         enc = frames[0x1A0][-1]
         out["encoder_tpdo_vs_sdo"] = [int.from_bytes(enc[:4], "little", signed=True), nodes["encoder"].sdo[0x6004].raw]
         prs = frames[0x1B0][-1]

@@ -44,6 +44,7 @@ def test_the_emulator_process_serves_a_canopen_master_sync_without_counter_and_n
     assert all(n >= 20 for n in out["tpdos_running"].values()), out
     assert out["heartbeat_after_stop"] == {"valve": "STOPPED", "encoder": "STOPPED", "pressure": "STOPPED"}
     assert out["tpdos_after_stop"] == {"valve": 0, "encoder": 0, "pressure": 0}, out
+    assert [e[:4] for e in out["barrier_emcy"]] == ["4082"], out   # EMCY 0x8240: the barrier came through
     a, b = out["encoder_tpdo_vs_sdo"]
     assert a == b, out
     a, b = out["supply_tpdo_vs_sdo"]
