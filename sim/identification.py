@@ -46,9 +46,9 @@ from hydrarc.emulator.plant import PlantParams
 from hydrarc.emulator.scenario import ParameterChange, ScenarioConfig
 from hydrarc.emulator.scenario import Scenario as PlantSchedule
 
-from .runner import SCENARIOS, MeasuredSample, SimConfig, simulate, summarize
+from .runner import SCENARIOS, MeasuredSample, SimConfig, SimResult, simulate, summarize
 
-__all__ = ["MixedMotion", "smoothstep4", "IdentificationRun", "run_identification", "CHANGE_CASES", "run_case",
+__all__ = ["MixedMotion", "smoothstep4", "SWEEP_CYCLE", "repeated_motion", "condition_metrics", "IdentificationRun", "run_identification", "CHANGE_CASES", "run_case",
            "case_metrics", "soak_schedule", "run_soak", "run_plants", "iter_plants", "compare_iarc", "main"]
 
 #: monitoring / recording rate: every n-th control sample (10 Hz at 1 kHz)
@@ -138,6 +138,9 @@ class MixedMotion:
             return seg.move.derivs(t_s)
         tau = t_s - seg.start_s
         a, w, tr = seg.amplitude_m, seg.omega_rad_s, seg.ramp_s
+        if tr <= tau <= seg.duration_s - tr:  # the envelope is 1 with zero derivatives: the same numbers, cheaper
+            s, c = math.sin(w * tau), math.cos(w * tau)
+            return (seg.position_m + a * s, a * (w * c), a * (-w * w * s), a * (-w ** 3 * c), a * (w ** 4 * s))
         up = smoothstep4(tau / tr)
         down = smoothstep4((seg.duration_s - tau) / tr)
         # envelope e = up * down (derivatives w.r.t. tau; down's argument runs backwards)
@@ -162,6 +165,24 @@ SOAK_CYCLE: tuple[tuple, ...] = (
 )
 
 
+#: the sweep's commission-then-monitor motion (``hydrarc-sweep`` scenario ``mixed``, 64.1 s):
+#: 20 s of the fast sine first -- every monitored quantity valid there, so the baseline is
+#: complete after ~17 s -- then each kind of motion of :data:`SOAK_CYCLE`, shorter (the slow
+#: sine, moves across the stroke, the 4 and 8 rad/s sines, rests), so that a baseline learnt on
+#: one motion is checked on all the others at 1/6 of the soak cycle's cost per plant
+SWEEP_CYCLE: tuple[tuple, ...] = (
+    ("rest", 1.0), ("sine", 20.0, 0.05, 2.0 * math.pi), ("rest", 2.0), ("sine", 12.0, 0.05, math.pi / 2.0),
+    ("rest", 2.0), ("move", 0.15), ("rest", 1.0), ("move", -0.3), ("rest", 1.0), ("move", 0.15), ("rest", 2.0),
+    ("sine", 8.0, 0.03, 4.0), ("rest", 1.0), ("sine", 8.0, 0.02, 8.0), ("rest", 2.0),
+)
+
+
+def repeated_motion(cycle: Sequence[tuple], duration_s: float) -> MixedMotion:
+    """Enough repetitions of ``cycle`` for ``duration_s``."""
+    one = MixedMotion(cycle)
+    return MixedMotion(tuple(cycle) * max(1, int(math.ceil(duration_s / one.duration_s))))
+
+
 def soak_schedule(duration_s: float) -> MixedMotion:
     """Enough soak cycles for ``duration_s``."""
     one = MixedMotion(SOAK_CYCLE)
@@ -184,9 +205,12 @@ class IdentificationRun:
     truth: list[tuple[float, ...]] = field(default_factory=list)      # the plant's values then
     active: list[int] = field(default_factory=list)                   # alarm masks
     events: list[tuple[float, str, bool]] = field(default_factory=list)  # (t, alarm, raised)
+    monitored_valid: list[tuple[bool, ...]] = field(default_factory=list)  # MONITORED order
     baseline: Baseline | None = None
-    baseline_at_s: float = math.nan
+    baseline_at_s: float = math.nan                                   # when the monitor started
+    baseline_complete: bool = False                                   # every value learnt by then
     summary: dict = field(default_factory=dict)                       # hydrarc-sim's summary of the run
+    result: SimResult | None = None                                   # the closed loop's time series
 
     def raised(self, after_s: float = -math.inf) -> list[tuple[float, str]]:
         return [(t, a) for t, a, up in self.events if up and t >= after_s]
@@ -236,6 +260,7 @@ def run_identification(scenario: str, law: str = "arcd", *, config: SimConfig | 
             else:
                 rec.baseline = learner.baseline()
                 rec.baseline_at_s = t_s
+                rec.baseline_complete = learner.complete
                 m = ConditionMonitor(mp, rec.baseline)
                 m.update(now_ns, values)
                 mon.append(m)
@@ -249,13 +274,55 @@ def run_identification(scenario: str, law: str = "arcd", *, config: SimConfig | 
         rec.values.append(e.values)
         rec.valid.append(e.valid)
         rec.friction_n.append(values.friction_n)
+        rec.monitored_valid.append(values.valid)
         rec.truth.append(_truth(plant.params, v_ref))
         rec.active.append(int(mon[0].active) if mon else 0)
 
     r = simulate(scenario, law, cfg, plant_kind=plant_kind, sensors=sensors, duration_s=duration_s,  # type: ignore[arg-type]
                  motion=motion, plant_schedule=schedule, on_sample=on_sample, make_law=make_law)
     rec.summary = summarize(r)
+    rec.result = r
     return rec
+
+
+#: the monitored quantities' columns (``hydrarc-sweep`` with ``condition:``), MONITORED order:
+#: (column stem, index in IdentificationRun.truth, unit of the error -- "rel" or "n")
+_MONITORED_COLUMNS = (("bulk_modulus", 4, "rel"), ("leakage", 5, "rel"), ("mass", 0, "rel"), ("friction", 6, "n"))
+
+
+def condition_metrics(run: IdentificationRun, leakage_floor_m5_per_n_s: float) -> dict:
+    """The condition-monitoring figures of one commission-then-monitor run (no change): when the
+    baseline was taken, the alarms raised after it, and per monitored quantity the error of the
+    baseline, of the final estimate and the largest error of a *valid* estimate while monitoring
+    against the plant's truth, with its valid share while monitoring. Errors relative to the truth
+    (the leakage's to ``max(truth, leakage_floor)``: the box reaches a leak-free plant), the
+    friction force's in N; the Coulomb estimate's final error in N besides."""
+    t = np.asarray(run.t_s)
+    truth = np.asarray(run.truth)
+    vals = np.column_stack([np.asarray(run.values)[:, [4, 5, 0]], np.asarray(run.friction_n)])
+    valid = np.asarray(run.monitored_valid, dtype=bool)
+    watching = t >= run.baseline_at_s if math.isfinite(run.baseline_at_s) else np.zeros(t.size, dtype=bool)
+    raised = run.raised()
+    out: dict = {"baseline_complete_s": run.baseline_at_s if run.baseline_complete else math.nan,
+                 "alarms": len(raised), "alarm_list": " ".join(f"{a}@{tt:.1f}" for tt, a in raised)}
+    base = run.baseline.values() if run.baseline is not None else (None,) * 4
+    for j, (stem, ti, unit) in enumerate(_MONITORED_COLUMNS):
+        tr = truth[:, ti]
+        if unit == "n":
+            scale = np.ones_like(tr)
+        elif stem == "leakage":
+            scale = np.maximum(np.abs(tr), leakage_floor_m5_per_n_s)
+        else:
+            scale = np.abs(tr)
+        err = np.abs(vals[:, j] - tr) / scale
+        ok = watching & valid[:, j]
+        n = "_n" if unit == "n" else ""
+        out[f"{stem}_baseline_error{n}"] = (abs(base[j] - tr[0]) / scale[0]) if base[j] is not None else math.nan
+        out[f"{stem}_final_error{n}"] = float(err[-1])
+        out[f"{stem}_max_valid_error{n}"] = float(np.max(err[ok])) if np.any(ok) else math.nan
+        out[f"{stem}_valid_share"] = float(np.mean(valid[watching, j])) if np.any(watching) else math.nan
+    out["coulomb_final_error_n"] = float(abs(run.values[-1][2] - run.truth[-1][2]))
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -27,6 +27,12 @@ Example (``config/sweep.yaml``)::
       bulk_modulus_factor: {uniform: [0.5, 1.5]}
       disturbance_n: {choice: [0, 196]}
     stability: {}                      # the thresholds of the stable criterion (StabilityCriterion)
+    condition: null                    # or a mapping (ConditionSweep): the estimator as a condition
+                                       # monitor beside each sample's law, commissioned on each plant
+
+Scenarios: hydrarc-sim's four and ``mixed`` -- the commission-then-monitor motion
+(:data:`hydrarc.sim.identification.SWEEP_CYCLE`: 20 s of the fast sine, then the slow sine, moves
+across the stroke, 4 and 8 rad/s sines and rests; 61.8 s, repeated for a longer ``duration_s``).
 
 Distributions: ``{uniform: [lo, hi]}``, ``{loguniform: [lo, hi]}`` (``lo > 0``),
 ``{choice: [v, ...]}`` (each value equally likely), ``{grid: [v, ...]}`` (every value: the
@@ -48,11 +54,13 @@ from typing import Any
 import numpy as np
 
 from hydrarc.config import ConfigError, from_mapping, load_yaml, spec
+from hydrarc.daemon.identification import BaselineParams, EstimatorParams, MonitorParams
 
 from ..runner import SCENARIOS, SimConfig
 
 __all__ = [
-    "ParameterSpec", "PARAMETERS", "Distribution", "StabilityCriterion", "SweepDefinition",
+    "ParameterSpec", "PARAMETERS", "Distribution", "StabilityCriterion", "ConditionSweep", "SweepDefinition",
+    "SWEEP_SCENARIOS",
     "parse_definition", "load_definition", "sample_values", "sample_seed", "sample_config",
 ]
 
@@ -139,6 +147,23 @@ class StabilityCriterion:
 
 
 @dataclass(frozen=True)
+class ConditionSweep:
+    """``condition:`` -- each sample runs the physical-parameter estimator beside its law
+    (``estimation.monitor: true`` as in the daemon; ``iarc``: its own estimator) and
+    commissions on its plant: the baseline is learnt from the first ``baseline.valid_time_s``
+    of valid estimates, until it is complete or ``commission_s`` has passed, then the condition
+    monitor runs with it for the rest of the sample. The plant does not change, so every alarm
+    counted (column ``alarms``) is a false one. Adds the condition columns (``CONDITION_COLUMNS``
+    of :mod:`hydrarc.sim.sweep.sample`): the alarms and, per monitored quantity, the estimator's
+    errors against the plant's truth."""
+
+    commission_s: float = spec(30.0, gt=0.0, doc="longest commissioning: the monitor starts then at the latest [s]")
+    monitor: MonitorParams = MonitorParams()
+    baseline: BaselineParams = BaselineParams()
+    estimator: EstimatorParams = EstimatorParams()
+
+
+@dataclass(frozen=True)
 class SweepDefinition:
     """A parsed sweep YAML (see module doc). ``parameters`` in :data:`PARAMETERS` order."""
 
@@ -152,6 +177,7 @@ class SweepDefinition:
     base: SimConfig
     parameters: tuple[tuple[str, Distribution], ...]
     stability: StabilityCriterion
+    condition: ConditionSweep | None = None
 
     @property
     def grid_points(self) -> int:
@@ -171,6 +197,8 @@ class SweepDefinition:
             "parameters": [[n, d.as_json()] for n, d in self.parameters],
             "stability": dataclasses.asdict(self.stability),
         }
+        if self.condition is not None:  # (absent without it: older tables keep their fingerprint)
+            doc["condition"] = dataclasses.asdict(self.condition)
         text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -179,7 +207,9 @@ class SweepDefinition:
 
 
 _TOP_KEYS = ("seed", "samples", "scenarios", "controllers", "plant_model", "sensors", "duration_s",
-             "base", "base_config", "parameters", "stability")
+             "base", "base_config", "parameters", "stability", "condition")
+#: the scenarios a sweep knows: hydrarc-sim's and the commission-then-monitor motion
+SWEEP_SCENARIOS = (*SCENARIOS, "mixed")
 
 
 def _names(value: Any, where: str, known: tuple[str, ...]) -> tuple[str, ...]:
@@ -268,7 +298,7 @@ def parse_definition(data: Any, path: str | Path | None = None) -> SweepDefiniti
     samples = data.get("samples", 100)
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise ConfigError(f"samples: expected an integer >= 1, got {samples!r}")
-    scenarios = _names(data.get("scenarios", ["fast-sine"]), "scenarios", tuple(SCENARIOS))
+    scenarios = _names(data.get("scenarios", ["fast-sine"]), "scenarios", SWEEP_SCENARIOS)
     controllers = _names(data.get("controllers", list(DEFAULT_CONTROLLERS)), "controllers", CONTROLLERS)
     plant_model = data.get("plant_model", "paper")
     if plant_model not in ("paper", "two-chamber"):
@@ -318,10 +348,15 @@ def parse_definition(data: Any, path: str | Path | None = None) -> SweepDefiniti
     params = tuple((name, _parse_distribution(name, raw_params[name], f"parameters.{name}"))
                    for name in PARAMETERS if name in raw_params)
     stability = from_mapping(StabilityCriterion, data.get("stability"), "stability")
+    condition = None
+    if data.get("condition") is not None:
+        if not isinstance(data["condition"], dict):
+            raise ConfigError(f"condition: expected a mapping (or null), got {data['condition']!r}")
+        condition = from_mapping(ConditionSweep, data["condition"], "condition")
     _check_combinations(dict(params), base, sensors)
     return SweepDefinition(seed=seed, samples=samples, scenarios=scenarios, controllers=controllers,
                            plant_model=plant_model, sensors=sensors, duration_s=duration, base=base,
-                           parameters=params, stability=stability)
+                           parameters=params, stability=stability, condition=condition)
 
 
 def _check_combinations(params: dict[str, Distribution], base: SimConfig, sensors: str) -> None:

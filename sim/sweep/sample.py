@@ -14,10 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..identification import SWEEP_CYCLE, condition_metrics, repeated_motion, run_identification
 from ..runner import simulate, summarize
 from .definition import PARAMETERS, SweepDefinition, sample_config, sample_seed, sample_values
 
-__all__ = ["SampleKey", "KEY_COLUMNS", "METRIC_COLUMNS", "parameter_columns", "columns_for", "run_sample",
+__all__ = ["SampleKey", "KEY_COLUMNS", "METRIC_COLUMNS", "CONDITION_COLUMNS", "parameter_columns", "columns_for", "run_sample",
            "sample_keys", "current_ripple_a"]
 
 
@@ -52,13 +53,36 @@ METRIC_COLUMNS: tuple[tuple[str, type], ...] = (
 )
 
 
+#: With ``condition:`` (:class:`~hydrarc.sim.sweep.definition.ConditionSweep`), after the metrics:
+#: when the baseline was complete (NaN: not within ``commission_s``, the monitor then started with
+#: what was learnt), the alarms raised after it (all false: the plant does not change) and, per
+#: monitored quantity, the estimator's errors against the plant's truth -- of the baseline, of the
+#: final estimate, the largest of a *valid* estimate while monitoring -- and its valid share while
+#: monitoring. Relative errors, the leakage's to ``max(truth, the nominal plant's leakage)`` (the box
+#: reaches a leak-free plant); the friction force (``b v + Fc tanh(v/vc)`` at the monitor's
+#: reference speed) in N, and the Coulomb estimate's final error in N.
+CONDITION_COLUMNS: tuple[tuple[str, type], ...] = (
+    ("baseline_complete_s", float),
+    ("alarms", int),
+    ("alarm_list", str),                # "NAME@t_s ..." ("" without)
+    *((f"{q}_{what}", float) for q in ("bulk_modulus", "leakage", "mass")
+      for what in ("baseline_error", "final_error", "max_valid_error", "valid_share")),
+    ("friction_baseline_error_n", float),
+    ("friction_final_error_n", float),
+    ("friction_max_valid_error_n", float),
+    ("friction_valid_share", float),
+    ("coulomb_final_error_n", float),
+)
+
+
 def parameter_columns(definition: SweepDefinition) -> tuple[tuple[str, type], ...]:
     return tuple((n, str if PARAMETERS[n].categorical else float) for n, _d in definition.parameters)
 
 
 def columns_for(definition: SweepDefinition) -> tuple[tuple[str, type], ...]:
     """Every column of the definition's table, in order, with its type."""
-    return KEY_COLUMNS + parameter_columns(definition) + METRIC_COLUMNS
+    extra = CONDITION_COLUMNS if definition.condition is not None else ()
+    return KEY_COLUMNS + parameter_columns(definition) + METRIC_COLUMNS + extra
 
 
 def sample_keys(definition: SweepDefinition) -> list[SampleKey]:
@@ -105,15 +129,33 @@ def run_sample(definition: SweepDefinition, key: SampleKey) -> dict:
                "nan_steps": 0, "max_abs_law_current_a": nan, "final_current_ripple_a": nan,
                "theta_hat_final_1": nan, "theta_hat_final_2": nan, "theta_hat_final_3": nan,
                "theta_within_bounds": ""}
+    cond = definition.condition
+    if cond is not None:
+        m.update({n: (0 if t is int else "" if t is str else nan) for n, t in CONDITION_COLUMNS})
+    scenario, motion, duration = key.scenario, None, definition.duration_s
+    if key.scenario == "mixed":  # the sweep's own motion: hydrarc-sim's sine scenario (no force) runs it
+        motion = repeated_motion(SWEEP_CYCLE, duration or 0.0)
+        scenario, duration = "sine", duration if duration is not None else motion.duration_s
+    run = None
     try:
         with np.errstate(all="ignore"):  # a diverging sample is a result, not a warning per step
-            r = simulate(key.scenario, key.controller, cfg, plant_kind=definition.plant_model,  # type: ignore[arg-type]
-                         sensors=definition.sensors,  # type: ignore[arg-type]
-                         duration_s=definition.duration_s)
+            if cond is None:
+                r = simulate(scenario, key.controller, cfg, plant_kind=definition.plant_model,  # type: ignore[arg-type]
+                             sensors=definition.sensors,  # type: ignore[arg-type]
+                             duration_s=duration, motion=motion)
+            else:
+                run = run_identification(scenario, key.controller, config=cfg, duration_s=duration, motion=motion,
+                                         commission_until_s=cond.commission_s, estimator=cond.estimator,
+                                         monitor=cond.monitor, baseline=cond.baseline,
+                                         plant_kind=definition.plant_model, sensors=definition.sensors)
+                assert run.result is not None
+                r = run.result
     except (ArithmeticError, ValueError) as exc:  # the model blew up (e.g. a singular stiff step)
         m["stable"], m["unstable_reason"] = False, f"error: {type(exc).__name__}"
         row.update(m)
         return row
+    if run is not None:
+        m.update(condition_metrics(run, definition.base.plant.leakage_m5_per_n_s))
     s = summarize(r)
     limit_a = cfg.controller.current_limit_a
     at_limit = np.abs(r.current_a) >= limit_a * (1.0 - 1e-9)

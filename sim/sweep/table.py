@@ -66,7 +66,7 @@ def read_csv(path: str | Path, columns: tuple[tuple[str, type], ...] | None = No
     (a truncated last one) are skipped.
     """
     from .definition import PARAMETERS
-    from .sample import KEY_COLUMNS, METRIC_COLUMNS
+    from .sample import CONDITION_COLUMNS, KEY_COLUMNS, METRIC_COLUMNS
 
     with open(path, newline="", encoding="utf-8") as f:
         reader = csv.reader(f)
@@ -77,7 +77,7 @@ def read_csv(path: str | Path, columns: tuple[tuple[str, type], ...] | None = No
         if columns is not None:
             types = dict(columns)
         else:
-            types = dict(KEY_COLUMNS) | dict(METRIC_COLUMNS)
+            types = dict(KEY_COLUMNS) | dict(METRIC_COLUMNS) | dict(CONDITION_COLUMNS)
             for n in header:
                 if n not in types:
                     types[n] = str if n in PARAMETERS and PARAMETERS[n].categorical else float
