@@ -48,7 +48,8 @@ from hydrarc.emulator.scenario import Scenario as PlantSchedule
 
 from .runner import SCENARIOS, MeasuredSample, SimConfig, SimResult, simulate, summarize
 
-__all__ = ["MixedMotion", "smoothstep4", "SWEEP_CYCLE", "repeated_motion", "condition_metrics", "IdentificationRun", "run_identification", "CHANGE_CASES", "run_case",
+__all__ = ["MixedMotion", "smoothstep4", "SWEEP_CYCLE", "repeated_motion", "condition_metrics",
+           "IdentificationRun", "run_identification", "CHANGE_CASES", "run_case",
            "case_metrics", "soak_schedule", "run_soak", "run_plants", "iter_plants", "compare_iarc", "main"]
 
 #: monitoring / recording rate: every n-th control sample (10 Hz at 1 kHz)

@@ -18,8 +18,8 @@ from ..identification import SWEEP_CYCLE, condition_metrics, repeated_motion, ru
 from ..runner import simulate, summarize
 from .definition import PARAMETERS, SweepDefinition, sample_config, sample_seed, sample_values
 
-__all__ = ["SampleKey", "KEY_COLUMNS", "METRIC_COLUMNS", "CONDITION_COLUMNS", "parameter_columns", "columns_for", "run_sample",
-           "sample_keys", "current_ripple_a"]
+__all__ = ["SampleKey", "KEY_COLUMNS", "METRIC_COLUMNS", "CONDITION_COLUMNS", "parameter_columns", "columns_for",
+           "run_sample", "sample_keys", "current_ripple_a"]
 
 
 @dataclass(frozen=True, order=True)
