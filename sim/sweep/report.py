@@ -107,6 +107,8 @@ def summarize_table(rows: Sequence[dict], reference: str = "baseline") -> list[d
                 "law_current_max_a": _finite_max(r.get("max_abs_law_current_a", math.nan) for r in lst),
                 "final_ripple_max_a": _finite_max(r.get("final_current_ripple_a", math.nan) for r in lst),
             }
+            if "alarms" in lst[0]:
+                rec["condition"] = _condition_summary(lst)
             if ref_stats is not None:
                 mine = (_q(e, 0.5), _q(e, 0.95), _q(rms, 0.5), _q(rms, 0.95))
                 for name, mv, rv in zip(("ratio_max_p50", "ratio_max_p95", "ratio_rms_p50", "ratio_rms_p95"),
@@ -122,6 +124,22 @@ def summarize_table(rows: Sequence[dict], reference: str = "baseline") -> list[d
                     rec["paired_better_fraction"] = float(np.mean(ea < eb))
                     rec["paired_samples"] = len(pairs)
             out.append(rec)
+    return out
+
+
+def _condition_summary(rows: Sequence[dict]) -> dict:
+    """The condition columns of one (scenario, controller) group: the alarms (all false: the
+    plant does not change), the commissioning, the estimator's errors (median and largest)."""
+    out: dict = {"alarms": int(sum(r["alarms"] for r in rows)),
+                 "samples_with_alarms": sum(1 for r in rows if r["alarms"]),
+                 "alarm_samples": [r["sample"] for r in rows if r["alarms"]][:20],
+                 "baseline_complete": sum(1 for r in rows if r["baseline_complete_s"] == r["baseline_complete_s"])}
+    for c in ("bulk_modulus_max_valid_error", "leakage_max_valid_error", "mass_max_valid_error",
+              "friction_max_valid_error_n", "bulk_modulus_baseline_error", "leakage_baseline_error",
+              "mass_baseline_error", "friction_baseline_error_n"):
+        v = np.array([r[c] for r in rows], dtype=float)
+        v = v[np.isfinite(v)]
+        out[c] = {"p50": float(np.median(v)), "max": float(np.max(v))} if v.size else None
     return out
 
 
@@ -172,6 +190,26 @@ def summary_markdown(summary: list[dict], reference: str = "baseline") -> str:
                          f"{r['scenario']} {_label(r['controller'])}: {_fmt(r['law_current_max_a'])} A / "
                          f"{_fmt(None if r['final_ripple_max_a'] is None else r['final_ripple_max_a'] * 1e3)} mA"
                          for r in peaks) + ".")
+    for r in summary:
+        c = r.get("condition")
+        if c is None:
+            continue
+
+        def pm(key: str, scale: float = 100.0, unit: str = " %", c: dict = c) -> str:
+            v = c[key]
+            return "-" if v is None else f"{_fmt(v['p50'] * scale)} / {_fmt(v['max'] * scale)}{unit}"
+
+        lines.append("")
+        lines.append(
+            f"Condition monitoring, {r['scenario']} {_label(r['controller'])}: **{c['alarms']} alarms** on "
+            f"{c['samples_with_alarms']} of {r['samples']} samples"
+            + (f" ({', '.join(map(str, c['alarm_samples']))})" if c["alarm_samples"] else "")
+            + f"; baseline complete on {c['baseline_complete']}. Estimator error against the truth, median / max over "
+            f"the samples -- of the baseline: bulk modulus {pm('bulk_modulus_baseline_error')}, leakage "
+            f"{pm('leakage_baseline_error')}, mass {pm('mass_baseline_error')}, friction "
+            f"{pm('friction_baseline_error_n', 1.0, ' N')}; largest of a valid estimate while monitoring: bulk modulus "
+            f"{pm('bulk_modulus_max_valid_error')}, leakage {pm('leakage_max_valid_error')}, mass "
+            f"{pm('mass_max_valid_error')}, friction {pm('friction_max_valid_error_n', 1.0, ' N')}.")
     unstable = [r for r in summary if r["unstable_by_reason"]]
     if unstable:
         lines.append("")
