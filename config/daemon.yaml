@@ -115,9 +115,9 @@ estimation:                     # physical-parameter estimator + condition warni
     friction: {band_rel: 0.3, band_abs: 40.0, dwell_s: 3.0}      # b v + Fc tanh(v/vc) at the reference speed, up [N]
     friction_reference_mps: 0.05
   estimator:                    # hydrarc.daemon.identification.EstimatorParams (what the estimator takes as known)
-    plant:                      # the rig's geometry and valve: the emulator's values here
-      ram_area_m2: 3.35e-4
-      cd_w_over_sqrt_rho: 3.42e-5
+    plant:                      # the rig's geometry and valve (the emulator's values by default); ram_area_m2,
+                                # cd_w_over_sqrt_rho, coulomb_vc_mps and the volumes (total_volume_m3 / 2 each)
+                                # follow controller.params.plant where it sets them; a value here wins
       null_underlap_m: 1.0e-5   # the valve's null leakage as an equivalent underlap
       volumes: position         # V0i +- A x (a real cylinder) | constant (the paper's reduced model)
     pressure_source: chambers   # chambers: P1 and P2 | load: PL and the supply only

@@ -364,8 +364,48 @@ def load_daemon_config(path: str | Path | None, overrides: Overrides | None = No
     where = "--interface" if o.interface is not None else (f"{path}: bus.interface" if path is not None
                                                            else "bus.interface")
     _check_interface(cfg.bus.interface, where)
+    cfg = estimator_plant_from_controller(cfg, data)
     resolve_dbc_path(cfg, path)
     return _resolve_eds_paths(cfg, path)
+
+
+#: ``estimation.estimator.plant`` fields that are the same physical quantity as a
+#: ``controller.params.plant`` field: (estimator's, law's)
+_SHARED_PLANT_FIELDS = (("ram_area_m2", "ram_area_m2"), ("cd_w_over_sqrt_rho", "cd_w_over_sqrt_rho"),
+                        ("coulomb_vc_mps", "coulomb_vc_mps"))
+
+
+def _given(data: Any, *keys: str) -> dict:
+    """The mapping at ``keys`` in the raw YAML data ({} where absent or not a mapping)."""
+    for k in keys:
+        data = data.get(k) if isinstance(data, dict) else None
+    return data if isinstance(data, dict) else {}
+
+
+def estimator_plant_from_controller(cfg: DaemonConfig, data: Any) -> DaemonConfig:
+    """``estimation.estimator.plant`` defaults from ``controller.params.plant``: a value the
+    YAML ``data`` writes for the law's plant -- the ram area, the valve's ``Cd w/sqrt(rho)``, the
+    Coulomb shape ``vc``, ``total_volume_m3`` (both chambers' mid-stroke volumes, half each) --
+    is the estimator's too, unless the estimator's own section writes that quantity (e.g. a flow
+    gain calibrated at commissioning; for the volumes either of ``volume_1_mid_m3`` /
+    ``volume_2_mid_m3``; and not from the paper's constant-stiffness ``total_volume_m3: 0``).
+    The two default to the same rig (the emulator's), so a rig is described once."""
+    law_given = _given(data, "controller", "params", "plant")
+    mine_given = _given(data, "estimation", "estimator", "plant")
+    law = cfg.controller.params.plant
+    changes: dict[str, float] = {mine: getattr(law, theirs) for mine, theirs in _SHARED_PLANT_FIELDS
+                                 if theirs in law_given and mine not in mine_given}
+    if ("total_volume_m3" in law_given and law.total_volume_m3 > 0.0
+            and "volume_1_mid_m3" not in mine_given and "volume_2_mid_m3" not in mine_given):
+        changes.update(volume_1_mid_m3=0.5 * law.total_volume_m3, volume_2_mid_m3=0.5 * law.total_volume_m3)
+    if not changes:
+        return cfg
+    known = cfg.estimation.estimator.plant
+    try:
+        est = dataclasses.replace(cfg.estimation.estimator, plant=dataclasses.replace(known, **changes))
+    except ValueError as exc:  # pragma: no cover - the law's own checks admit every value the estimator does
+        raise ConfigError(f"estimation.estimator.plant (from controller.params.plant): {exc}") from None
+    return dataclasses.replace(cfg, estimation=dataclasses.replace(cfg.estimation, estimator=est))
 
 
 def _resolve_eds_paths(cfg: DaemonConfig, config_path: str | Path | None) -> DaemonConfig:

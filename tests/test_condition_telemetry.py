@@ -265,6 +265,37 @@ def test_estimation_config_loads_and_follows_the_loop_period(tmp_path):
     assert load_daemon_config("config/daemon.yaml", Overrides(controller="iarc")).controller.law == "iarc"
 
 
+def test_estimator_plant_defaults_from_the_law_plant_and_its_own_values_win(tmp_path):
+    from hydrarc.daemon.control.params import LawPlantConstants
+    from hydrarc.daemon.identification import KnownPlant
+
+    default = _load(tmp_path, "{}\n").estimation.estimator.plant
+    assert default == KnownPlant()  # neither written: the same rig (the emulator's) on both sides
+    law = LawPlantConstants()
+    assert (default.ram_area_m2, default.cd_w_over_sqrt_rho, default.coulomb_vc_mps) == \
+        (law.ram_area_m2, law.cd_w_over_sqrt_rho, law.coulomb_vc_mps)
+    cfg = _load(tmp_path, "controller: {params: {plant: {ram_area_m2: 4.0e-4, cd_w_over_sqrt_rho: 3.0e-5, "
+                          "coulomb_vc_mps: 0.01, total_volume_m3: 2.0e-4}}}\n")
+    p = cfg.estimation.estimator.plant
+    assert (p.ram_area_m2, p.cd_w_over_sqrt_rho, p.coulomb_vc_mps) == (4.0e-4, 3.0e-5, 0.01)
+    assert p.volume_1_mid_m3 == p.volume_2_mid_m3 == 1.0e-4
+    assert p.null_underlap_m == KnownPlant().null_underlap_m  # not a law quantity: its own default
+    own = _load(tmp_path, "controller: {params: {plant: {ram_area_m2: 4.0e-4, cd_w_over_sqrt_rho: 3.0e-5, "
+                          "total_volume_m3: 2.0e-4}}}\n"
+                          "estimation: {estimator: {plant: {cd_w_over_sqrt_rho: 3.1e-5, volume_1_mid_m3: 9.0e-5}}}\n")
+    q = own.estimation.estimator.plant
+    assert q.ram_area_m2 == 4.0e-4 and q.cd_w_over_sqrt_rho == 3.1e-5  # the estimator's own value wins
+    assert q.volume_1_mid_m3 == 9.0e-5 and q.volume_2_mid_m3 == KnownPlant().volume_2_mid_m3
+    paper = _load(tmp_path, "controller: {params: {plant: {total_volume_m3: 0}}}\n").estimation.estimator.plant
+    assert paper.volume_1_mid_m3 == KnownPlant().volume_1_mid_m3  # the paper's constant stiffness: no volume
+    assert cfg.controller.params.plant.ram_area_m2 == 4.0e-4  # the law keeps its own
+    with pytest.raises(ConfigError, match="estimation.estimator.plant.ram_area: unknown key"):
+        _load(tmp_path, "controller: {params: {plant: {ram_area_m2: 4.0e-4}}}\n"
+                        "estimation: {estimator: {plant: {ram_area: 1}}}\n")
+    shipped = load_daemon_config("config/daemon.yaml").estimation.estimator.plant
+    assert shipped == dataclasses.replace(KnownPlant(), volumes="position")
+
+
 # --- the daemon in closed loop (lockstep rig) ---------------------------------------------------
 
 def _rig(profile: str, law: str, **estimation):
