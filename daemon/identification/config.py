@@ -131,8 +131,10 @@ class EstimatorParams:
         doc="an estimate is valid while its standard error is below this, PARAMETER_NAMES order "
             "(bulk modulus: relative)")
     valid_excitation: tuple[float, float, float, float, float, float, float] = spec(
-        (1e-3, 1e-4, 0.05, 0.5, 1e-5, 2e-6, 0.5), ge=0.0,
-        doc="... and its excitation (windowed mean square of its regressor's own part, scaled units) above this")
+        (1e-3, 1e-4, 0.05, 0.5, 1e-6, 2e-6, 0.5), ge=0.0,
+        doc="... and its excitation (windowed mean square of its regressor's own part, scaled units) above this "
+            "(bulk modulus 1e-6: the paper's 0.25 Hz sine reaches 1.4e-6, the fast sine 4.5e-3; with noisy "
+            "pressures the standard error keeps it invalid there)")
 
     def __post_init__(self) -> None:
         if self.max_gap_s <= self.period_s:
