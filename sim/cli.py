@@ -6,7 +6,7 @@
                 --controller arcd|arcs|drc|baseline|iarc|all    (all: the four but iarc)
                 [--plant paper|two-chamber] [--sensors ideal|realistic] [--duration S]
                 [--parameter-set rig|r1k|paper] [--period S] [--actuation on-sync|on-receipt]
-                [--delay S] [--delay-compensation S] [--config FILE] [--json] [--plot DIR]
+                [--delay S] [--delay-compensation S] [--config FILE] [--json] [--plot DIR] [--estimate]
 
 ``--actuation on-sync`` (the default, the rig's scheme): each command takes effect at the next
 SYNC, exactly one period after its samples, and the ARC laws compute it for the state predicted
@@ -22,6 +22,14 @@ max_abs_error_m, rms_error_m, final_max_abs_error_m, max_abs_current_a,
 max_abs_load_pressure_pa, theta_hat_final, theta_hat_min, theta_hat_max, theta_within_bounds;
 the theta keys are null for the baseline). Without ``--json`` a table. A bad command line or
 config: one line on stderr, exit status 2, nothing run.
+
+``--estimate``: the physical-parameter estimator (:mod:`hydrarc.daemon.identification`) beside
+the law, fed every sample as the daemon feeds it (``iarc``: the law's own estimator); after each
+run its final estimates against the plant's truth -- mass, viscous and Coulomb friction, bulk
+modulus, leakage (value, truth, error, valid, standard error, excitation ratio), and the constant
+force and flow offset without a truth. ``--json``: the record's ``estimates`` key. On the paper
+plant the estimator knows its reduced model (constant volumes, no valve null leakage). The run
+itself is the same with and without it.
 """
 
 from __future__ import annotations
@@ -66,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=None, metavar="FILE", help="YAML with any of the SimConfig sections")
     p.add_argument("--json", action="store_true", help="one JSON object per line and controller")
     p.add_argument("--plot", default=None, metavar="DIR", help="write PNG figures into DIR")
+    p.add_argument("--estimate", action="store_true",
+                   help="the physical-parameter estimator beside the law: final estimates against the plant's truth")
     return p
 
 
@@ -81,6 +91,61 @@ def _table_row(s: dict) -> str:
     return (f"{s['scenario']:17s} {s['controller']:9s} {s['max_abs_error_m']:10.3e} {s['rms_error_m']:10.3e} "
             f"{s['final_max_abs_error_m']:10.3e} {s['max_abs_current_a']:8.4f} "
             f"{s['max_abs_load_pressure_pa'] / 1e6:8.3f}  {ths:24s} {inb}")
+
+
+#: (estimate name, PlantParams field of the truth or None, unit)
+_ESTIMATED = (("mass_kg", "mass_kg", "kg"), ("viscous_n_s_per_m", "viscous_n_s_per_m", "N s/m"),
+              ("coulomb_n", "coulomb_n", "N"), ("disturbance_n", None, "N"),
+              ("bulk_modulus_pa", "bulk_modulus_pa", "Pa"), ("leakage_m5_per_n_s", "leakage_m5_per_n_s", "m^5/(N s)"),
+              ("flow_offset_m3_per_s", None, "m^3/s"))
+
+
+def _simulate_with_estimator(sc: str, c: str, cfg: SimConfig, args: argparse.Namespace):
+    """One run with the estimator beside the law; (SimResult, per-parameter records)."""
+    from hydrarc.daemon.control import make_controller
+    from hydrarc.daemon.identification import PARAMETER_NAMES, AxisEstimator
+
+    from .identification import paper_estimator_params
+
+    holder: list = []
+    if c == "iarc":  # the law's own estimator, built as simulate builds it
+        def make_law(params):  # noqa: ANN001, ANN202
+            ctrl = make_controller("iarc", params)
+            holder.append(ctrl.estimator)
+            return ctrl
+        on_sample = None
+    else:
+        from hydrarc.daemon.identification import EstimatorParams
+
+        est = AxisEstimator(paper_estimator_params() if args.plant == "paper" else EstimatorParams())
+        holder.append(est)
+        make_law = None
+
+        def on_sample(t_s, m, plant):  # noqa: ANN001, ANN202, ARG001
+            est.update(int(round(t_s * 1e9)), m.position_m, m.velocity_mps, m.p1_pa, m.p2_pa, m.supply_pa,
+                       m.current_a, m.spool_measured_m)
+    r = simulate(sc, c, cfg, plant_kind=args.plant, sensors=args.sensors, duration_s=args.duration,
+                 on_sample=on_sample, make_law=make_law)
+    e = holder[0].estimates()
+    rows = {}
+    for name, field, unit in _ESTIMATED:
+        i = PARAMETER_NAMES.index(name)
+        truth = getattr(cfg.plant, field) if field is not None else None
+        err = (abs(e.values[i] - truth) / abs(truth) if truth else None) if truth is not None else None
+        rows[name] = {"value": e.values[i], "truth": truth, "relative_error": err, "valid": bool(e.valid[i]),
+                      "std": e.std[i], "excitation": e.excitation[i], "unit": unit}
+    return r, rows
+
+
+def _estimates_table(rows: dict) -> str:
+    out = [f"    {'estimate':22s} {'value':>11s} {'truth':>11s} {'error':>8s}  valid {'std':>10s} {'excit.':>8s}"]
+    for name, d in rows.items():
+        truth = "-" if d["truth"] is None else f"{d['truth']:.4g}"
+        err = "-" if d["relative_error"] is None else f"{100 * d['relative_error']:.2f} %"
+        std = f"{100 * d['std']:.2f} %" if name == "bulk_modulus_pa" else f"{d['std']:.3g}"
+        out.append(f"    {name:22s} {d['value']:11.4g} {truth:>11s} {err:>8s}  {'yes' if d['valid'] else 'no':5s} "
+                   f"{std:>10s} {d['excitation']:8.3g}")
+    return "\n".join(out)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -133,13 +198,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     for sc in scenarios:
         results = {}
         for c in controllers:
-            r = simulate(sc, c, cfg, plant_kind=args.plant, sensors=args.sensors, duration_s=args.duration)
+            if args.estimate:
+                r, est_rows = _simulate_with_estimator(sc, c, cfg, args)
+            else:
+                r, est_rows = simulate(sc, c, cfg, plant_kind=args.plant, sensors=args.sensors,
+                                       duration_s=args.duration), None
             results[c] = r
             s = summarize(r)
+            if est_rows is not None:
+                s["estimates"] = est_rows
             if args.json:
                 print(json.dumps(s), flush=True)
             else:
                 print(_table_row(s), flush=True)
+                if est_rows is not None:
+                    print(_estimates_table(est_rows), flush=True)
             if r.nan_steps:
                 sys.stderr.write(f"hydrarc-sim: {sc}/{c}: controller returned NaN at {r.nan_steps} steps "
                                  "(0 A applied there)\n")

@@ -357,6 +357,26 @@ def test_hydrarc_sim_runs_iarc(capsys):
     assert row["controller"] == "iarc" and row["max_abs_error_m"] < 1e-3
 
 
+def test_hydrarc_sim_estimate_prints_the_estimates_against_the_truth_and_leaves_the_run_alone(capsys):
+    from hydrarc.sim.cli import main
+
+    base = ["--scenario", "fast-sine", "--plant", "two-chamber", "--duration", "3", "--json"]
+    for law in ("arcd", "iarc"):
+        assert main([*base, "--controller", law]) == 0
+        plain = json.loads(capsys.readouterr().out.splitlines()[0])
+        assert main([*base, "--controller", law, "--estimate"]) == 0
+        row = json.loads(capsys.readouterr().out.splitlines()[0])
+        est = row.pop("estimates")
+        assert "estimates" not in plain and row == plain  # the same closed loop
+        assert est["mass_kg"]["truth"] == 100.0 and est["mass_kg"]["valid"]
+        assert est["mass_kg"]["relative_error"] < 0.01, law
+        assert est["bulk_modulus_pa"]["truth"] == 1.5e9 and est["bulk_modulus_pa"]["relative_error"] < 0.02, law
+        assert est["disturbance_n"]["truth"] is None and est["leakage_m5_per_n_s"]["unit"] == "m^5/(N s)"
+    assert main(["--scenario", "sine", "--controller", "baseline", "--duration", "1", "--estimate"]) == 0
+    out = capsys.readouterr().out
+    assert "bulk_modulus_pa" in out and "truth" in out
+
+
 def test_hydrarc_sweep_runs_iarc():
     import yaml
 
