@@ -393,7 +393,7 @@ def estimator_plant_from_controller(cfg: DaemonConfig, data: Any) -> DaemonConfi
     law_given = _given(data, "controller", "params", "plant")
     mine_given = _given(data, "estimation", "estimator", "plant")
     law = cfg.controller.params.plant
-    changes: dict[str, float] = {mine: getattr(law, theirs) for mine, theirs in _SHARED_PLANT_FIELDS
+    changes: dict[str, Any] = {mine: getattr(law, theirs) for mine, theirs in _SHARED_PLANT_FIELDS
                                  if theirs in law_given and mine not in mine_given}
     if ("total_volume_m3" in law_given and law.total_volume_m3 > 0.0
             and "volume_1_mid_m3" not in mine_given and "volume_2_mid_m3" not in mine_given):

@@ -39,8 +39,8 @@ import dataclasses
 import json
 import math
 import sys
-from typing import NoReturn
-from collections.abc import Sequence
+from typing import Any, NoReturn
+from collections.abc import Callable, Sequence
 
 from hydrarc.cli import CommandLineError, OneLineArgumentParser
 from hydrarc.config import ConfigError, load_config
@@ -108,12 +108,14 @@ def _simulate_with_estimator(sc: str, c: str, cfg: SimConfig, args: argparse.Nam
     from .identification import paper_estimator_params
 
     holder: list = []
+    make_law: Callable[[Any], Any] | None
+    on_sample: Callable[..., None] | None
     if c == "iarc":  # the law's own estimator, built as simulate builds it
-        def make_law(params):  # noqa: ANN001, ANN202
+        def build(params):  # noqa: ANN001, ANN202
             ctrl = make_controller("iarc", params)
             holder.append(ctrl.estimator)
             return ctrl
-        on_sample = None
+        make_law, on_sample = build, None
     else:
         from hydrarc.daemon.identification import EstimatorParams
 
@@ -121,9 +123,10 @@ def _simulate_with_estimator(sc: str, c: str, cfg: SimConfig, args: argparse.Nam
         holder.append(est)
         make_law = None
 
-        def on_sample(t_s, m, plant):  # noqa: ANN001, ANN202, ARG001
+        def feed(t_s, m, plant):  # noqa: ANN001, ANN202, ARG001
             est.update(int(round(t_s * 1e9)), m.position_m, m.velocity_mps, m.p1_pa, m.p2_pa, m.supply_pa,
                        m.current_a, m.spool_measured_m)
+        on_sample = feed
     r = simulate(sc, c, cfg, plant_kind=args.plant, sensors=args.sensors, duration_s=args.duration,
                  on_sample=on_sample, make_law=make_law)
     e = holder[0].estimates()

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..identification import SWEEP_CYCLE, condition_metrics, repeated_motion, run_identification
-from ..runner import simulate, summarize
+from ..runner import SCENARIOS, simulate, summarize
 from .definition import PARAMETERS, SweepDefinition, sample_config, sample_seed, sample_values
 
 __all__ = ["SampleKey", "KEY_COLUMNS", "METRIC_COLUMNS", "CONDITION_COLUMNS", "parameter_columns", "columns_for",
@@ -144,7 +144,8 @@ def run_sample(definition: SweepDefinition, key: SampleKey) -> dict:
                              sensors=definition.sensors,  # type: ignore[arg-type]
                              duration_s=duration, motion=motion)
             else:
-                run = run_identification(scenario, key.controller, config=cfg, duration_s=duration, motion=motion,
+                length = duration if duration is not None else SCENARIOS[scenario].duration_s
+                run = run_identification(scenario, key.controller, config=cfg, duration_s=length, motion=motion,
                                          commission_until_s=cond.commission_s, estimator=cond.estimator,
                                          monitor=cond.monitor, baseline=cond.baseline,
                                          plant_kind=definition.plant_model, sensors=definition.sensors)
