@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sensors", default="ideal", choices=("ideal", "realistic"))
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="simulated time [s] (default: 4.5 for the sines, 2.0 for point-to-point)")
-    p.add_argument("--parameter-set", choices=("rig", "r1k", "paper"), default=None,
+    p.add_argument("--parameter-set", choices=("rig", "rig-residual", "r1k", "paper"), default=None,
                    help="controller parameter set (default: the config's, rig)")
     p.add_argument("--period", type=float, default=None, metavar="S", help="control period [s] (default 0.001)")
     p.add_argument("--actuation", choices=("on-sync", "on-receipt"), default=None,

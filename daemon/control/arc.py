@@ -63,6 +63,7 @@ from collections.abc import Callable, Sequence
 
 from .delay import DelayPredictor, shift_reference
 from .params import ArcDesign
+from .residual import MotionResidualEstimator
 
 __all__ = ["ArcController", "LawTerms", "ArcTelemetry", "smooth_projection", "AdaptationMode"]
 
@@ -246,6 +247,10 @@ class ArcController:
         #: the theta the predictor carries the state ahead with (None: the present estimate)
         mid = tuple(0.5 * (lo + hi) for lo, hi in zip(design.theta_min, design.theta_max, strict=True))
         self._theta_predict = {"estimate": None, "nominal": design.theta_true, "midpoint": mid}[design.predictor_theta]
+        #: rig-residual (ARC(d) only): theta1, theta2 from the motion equation's one-step residual
+        self._residual = (MotionResidualEstimator((design.theta_min[0], design.theta_min[1]),
+                                                  (design.theta_max[0], design.theta_max[1]))
+                          if design.motion_residual and adaptation == "discontinuous" else None)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -264,6 +269,9 @@ class ArcController:
         self._terms = None
         self._valid = True
         self._u_sat = 0.0  # the valve holds no command after a reset
+        self._delta2 = 0.0  # rig-residual: the gradient's offset on the residual's theta2
+        if self._residual is not None:
+            self._residual.reset(self._th[0], self._th[1])
 
 
     @property
@@ -397,6 +405,9 @@ class ArcController:
             self._valid = False
             return math.nan
         th = self._th
+        residual = self._residual
+        if residual is not None:
+            th2_before = self._load_residual(velocity_mps, x3, period_s)
         if h == 0.0:
             terms = self.evaluate(position_m, velocity_mps, x3, x4, th, ref)
         else:  # compute the current for the instant it reaches the valve
@@ -424,6 +435,10 @@ class ArcController:
                     step = lim if step > lim else (-lim if step < -lim else step)
                     v = th[i] + step
                     th[i] = lo[i] if v < lo[i] else (hi[i] if v > hi[i] else v)
+                if residual is not None:  # the gradient's move of theta2 accumulates in the offset
+                    span = hi[1] - lo[1]
+                    o = self._delta2 + th[1] - th2_before
+                    self._delta2 = span if o > span else (-span if o < -span else o)
             else:
                 raw = self._raw
                 eps0 = d.eps0
@@ -436,6 +451,22 @@ class ArcController:
         u_sat = lim if u_a > lim else (-lim if u_a < -lim else u_a)
         self._u_sat = u_sat
         return u_sat
+
+    def _load_residual(self, velocity_mps: float, x3: float, period_s: float) -> float:
+        """rig-residual: update the motion-residual estimator on this sample and load its theta
+        into the law -- theta1 at the design's rate limit, theta2 plus the gradient's offset
+        (:mod:`.residual`). Returns the loaded theta2 (the gradient's step is measured from it)."""
+        d = self.design
+        est = self._residual
+        ffc = d.fc_bar * math.tanh(velocity_mps / d.vc) if d.fc_bar != 0.0 else 0.0
+        est.update(velocity_mps, x3 - d.b_bar * velocity_mps - ffc, period_s)  # type: ignore[union-attr]
+        th, lo, hi = self._th, d.theta_min, d.theta_max
+        lim = period_s * d.theta_rate_max[0]
+        t1 = th[0] + max(-lim, min(lim, est.theta1 - th[0]))  # type: ignore[union-attr]
+        th[0] = lo[0] if t1 < lo[0] else (hi[0] if t1 > hi[0] else t1)
+        t2 = est.theta2 + self._delta2  # type: ignore[union-attr]
+        th[1] = lo[1] if t2 < lo[1] else (hi[1] if t2 > hi[1] else t2)
+        return th[1]
 
     def note_applied_current(self, current_a: float) -> None:
         """The current [A] really sent to the valve this cycle, when it differs from what

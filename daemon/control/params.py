@@ -55,7 +55,7 @@ __all__ = [
     "PRINTED_C_THETA4",
 ]
 
-ParameterSetName = Literal["r1k", "paper", "rig"]
+ParameterSetName = Literal["r1k", "paper", "rig", "rig-residual"]
 PredictorTheta = Literal["estimate", "nominal", "midpoint"]
 
 #: the printed design matrices (§10.1); the same C_phi for steps 2, 3 and 4
@@ -77,15 +77,20 @@ NAMED_SETS: dict[str, dict[str, object]] = {
             "kp_per_s": 300.0, "theta_min": (1.0, -3.0, 0.442), "theta_max": (4.0, 3.0, 1.549),
             "theta_rate_max": (40.0, math.inf, 20.0)},
 }
+#: rig-residual: the rig's set with theta1, theta2 from the motion equation's one-step residual
+#: (hydrarc.daemon.control.residual; docs/robustness.md, "Issue 17, session 3")
+NAMED_SETS["rig-residual"] = dict(NAMED_SETS["rig"])
 
 #: the sets whose g3 guard is a constant (its derivative 0 where it holds); r1k and paper keep the
 #: reference implementation's derivative of the unguarded root there, bit for bit
-_G3_GUARD_CONSTANT = {"rig": True, "r1k": False, "paper": False}
+_G3_GUARD_CONSTANT = {"rig": True, "rig-residual": True, "r1k": False, "paper": False}
 #: rig: the cap on theta_hat1 K2 is taken at max(theta_hat1, 1.5) -- theta_hat(0)'s, a 133 kg load --
 #: so that a light load whose mass estimate drifts to the heavy end of the box (theta_hat1 -> 1,
 #: seen on 7 of study 1's 1000 fast-sine plants, 50-57 kg, soft oil, low supply) keeps its true
 #: velocity-loop gain within 4/1.5 = 2.7x the cap instead of 4x (docs/robustness.md)
-_LOOP_CAP_THETA1_FLOOR = {"rig": 1.5, "r1k": 0.0, "paper": 0.0}
+_LOOP_CAP_THETA1_FLOOR = {"rig": 1.5, "rig-residual": 1.5, "r1k": 0.0, "paper": 0.0}
+#: the sets whose ARC(d) takes theta1, theta2 from the motion equation's residual
+_MOTION_RESIDUAL = {"rig-residual"}
 
 
 @dataclass(frozen=True)
@@ -284,6 +289,7 @@ class ArcDesign:
     theta_rate_max: tuple[float, float, float] = (math.inf, math.inf, math.inf)  # |theta_hat'| bounds
     g3_guard_constant: bool = False  # the guarded g3 is constant (d g3/dx3 = 0 where the guard holds)
     loop_cap_theta1_floor: float = 0.0  # the theta_hat1 K2 cap is taken at max(theta_hat1, this)
+    motion_residual: bool = False  # ARC(d): theta1, theta2 from the motion equation's residual (rig-residual)
 
     @property
     def theorem1_condition(self) -> tuple[float, float, float]:
@@ -356,4 +362,5 @@ def resolve_design(params: ControllerParams) -> ArcDesign:
         theta_rate_max=tuple(rate) if rate is not None else (math.inf, math.inf, math.inf),
         g3_guard_constant=_G3_GUARD_CONSTANT[params.parameter_set],
         loop_cap_theta1_floor=_LOOP_CAP_THETA1_FLOOR[params.parameter_set],
+        motion_residual=params.parameter_set in _MOTION_RESIDUAL,
     )
