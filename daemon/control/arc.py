@@ -247,7 +247,7 @@ class ArcController:
         #: the theta the predictor carries the state ahead with (None: the present estimate)
         mid = tuple(0.5 * (lo + hi) for lo, hi in zip(design.theta_min, design.theta_max, strict=True))
         self._theta_predict = {"estimate": None, "nominal": design.theta_true, "midpoint": mid}[design.predictor_theta]
-        #: rig-residual (ARC(d) only): theta1, theta2 from the motion equation's one-step residual
+        #: rig-residual (ARC(d) only): theta2 from the motion equation's one-step residual
         self._residual = (MotionResidualEstimator((design.theta_min[0], design.theta_min[1]),
                                                   (design.theta_max[0], design.theta_max[1]))
                           if design.motion_residual and adaptation == "discontinuous" else None)
@@ -453,17 +453,16 @@ class ArcController:
         return u_sat
 
     def _load_residual(self, velocity_mps: float, x3: float, period_s: float) -> float:
-        """rig-residual: update the motion-residual estimator on this sample and load its theta
-        into the law -- theta1 at the design's rate limit, theta2 plus the gradient's offset
-        (:mod:`.residual`). Returns the loaded theta2 (the gradient's step is measured from it)."""
+        """rig-residual: update the motion-residual estimator on this sample and load its theta2,
+        plus the gradient's offset, into the law (:mod:`.residual`). theta1 stays the gradient's:
+        the residual's own mass estimate, loaded too, locked 11 of 100 two-chamber plants with
+        realistic sensors up at rest (docs/robustness.md). Returns the loaded theta2 (the
+        gradient's step is measured from it)."""
         d = self.design
         est = self._residual
         ffc = d.fc_bar * math.tanh(velocity_mps / d.vc) if d.fc_bar != 0.0 else 0.0
         est.update(velocity_mps, x3 - d.b_bar * velocity_mps - ffc, period_s)  # type: ignore[union-attr]
         th, lo, hi = self._th, d.theta_min, d.theta_max
-        lim = period_s * d.theta_rate_max[0]
-        t1 = th[0] + max(-lim, min(lim, est.theta1 - th[0]))  # type: ignore[union-attr]
-        th[0] = lo[0] if t1 < lo[0] else (hi[0] if t1 > hi[0] else t1)
         t2 = est.theta2 + self._delta2  # type: ignore[union-attr]
         th[1] = lo[1] if t2 < lo[1] else (hi[1] if t2 > hi[1] else t2)
         return th[1]

@@ -77,7 +77,7 @@ NAMED_SETS: dict[str, dict[str, object]] = {
             "kp_per_s": 300.0, "theta_min": (1.0, -3.0, 0.442), "theta_max": (4.0, 3.0, 1.549),
             "theta_rate_max": (40.0, math.inf, 20.0)},
 }
-#: rig-residual: the rig's set with theta1, theta2 from the motion equation's one-step residual
+#: rig-residual: the rig's set with theta2 from the motion equation's one-step residual
 #: (hydrarc.daemon.control.residual; docs/robustness.md, "Issue 17, session 3")
 NAMED_SETS["rig-residual"] = dict(NAMED_SETS["rig"])
 
@@ -289,7 +289,7 @@ class ArcDesign:
     theta_rate_max: tuple[float, float, float] = (math.inf, math.inf, math.inf)  # |theta_hat'| bounds
     g3_guard_constant: bool = False  # the guarded g3 is constant (d g3/dx3 = 0 where the guard holds)
     loop_cap_theta1_floor: float = 0.0  # the theta_hat1 K2 cap is taken at max(theta_hat1, this)
-    motion_residual: bool = False  # ARC(d): theta1, theta2 from the motion equation's residual (rig-residual)
+    motion_residual: bool = False  # ARC(d): theta2 from the motion equation's residual (rig-residual)
 
     @property
     def theorem1_condition(self) -> tuple[float, float, float]:

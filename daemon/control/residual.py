@@ -1,4 +1,4 @@
-"""theta1 and theta2 from the motion equation's one-step residual (the ``rig-residual`` set).
+"""theta2 from the motion equation's one-step residual (the ``rig-residual`` set).
 
 The law's motion equation in scaled units (paper eq. 5) is linear in theta1, theta2::
 
@@ -19,10 +19,13 @@ estimate is projected into the law's box after every update.
 
 Why it exists (docs/robustness.md, "Issue 17, session 3"): the rig's gradient adaptation moves
 theta2 through the valve loop at the rate the sampled loop's margin allows, so a step of the
-load force is 0.8x the baseline; this estimate closes no loop through the valve. The law keeps
-its gradient adaptation on theta2 as an *offset* on top of it (:class:`~.arc.ArcController`):
-the gradient also absorbs what the motion equation cannot see (a flow-equation mismatch:
-leakage, supply) -- without it a low-supply, leaky plant lags 250 um at constant velocity.
+load force is 0.8x the baseline; this estimate closes no loop through the valve. The law
+(:class:`~.arc.ArcController`) loads theta2 from here and keeps its gradient adaptation on theta2
+as an *offset* on top of it: the gradient also absorbs what the motion equation cannot see (a
+flow-equation mismatch: leakage, supply) -- without it a low-supply, leaky plant lagged 250 um
+at constant velocity. The filter's theta1 only forms the residual: the law keeps its own
+gradient estimate of theta1 -- loaded from here as well, the one-step mass estimate from a noisy
+velocity locked 11 of 100 two-chamber plants with realistic sensors up at rest.
 
 Pure and allocation-free (2x2 algebra by hand): one call per control period.
 """
