@@ -38,7 +38,9 @@ controller:
     # K4 (300, 220, 200 1/s, with kp 300: a spool-loop gain Sigma <= 1020 1/s that keeps a margin
     # for a valve 30 % faster and a delay 0.5-1.5 periods), the disturbance box theta2 in [-3, 3]
     # m/s^2, a rate-limited estimate, a physical g3 guard. r1k: the paper's ARC(d) with the spec's
-    # 1 kHz gains (§10.3); paper: as printed (needs ~0.1 ms). Any field below overrides the set.
+    # 1 kHz gains (§10.3); paper: as printed (needs ~0.1 ms); rig-residual: rig with theta2 from the
+    # motion equation's one-step residual (2.2x the baseline under the 196 N force, less robust on
+    # the two-chamber plant: docs/robustness.md). Any field below overrides the set.
     parameter_set: rig
     k2_per_s: 220.0
     k3_per_s: 220.0
