@@ -1,4 +1,4 @@
-"""parameter_set rig-residual: theta1, theta2 from the motion equation's one-step residual
+"""parameter_set rig-residual: theta2 from the motion equation's one-step residual
 (hydrarc.daemon.control.residual; docs/robustness.md, "Issue 17, session 3")."""
 
 from __future__ import annotations
