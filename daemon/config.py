@@ -20,7 +20,8 @@ Sections (every key optional; defaults are the paper's and the DBC's)::
                  velocity (VelocityObserverParams), spool (SpoolEstimatorParams),
                  frozen_encoder (FrozenEncoderParams: a stuck encoder -> ENCODER_FROZEN),
                  frozen_pressure (FrozenPressureParams: a stuck transducer -> PRESSURE_FROZEN),
-                 chattering (ChatteringParams: the command's full-scale chattering -> a warning)
+                 chattering (ChatteringParams: the command's full-scale chattering -> a warning),
+                 overload (OverloadParams: a load beyond the stall force -> OVERLOAD)
     jog:         hydrarc.daemon.cycle.jog.JogParams (the operator's recovery move out of SAFE)
     supervisor:  hydrarc.daemon.supervisor.SupervisorConfig (timeouts, budget, limits, auto_enable)
     telemetry:   tracking_period_s, theta_period_s, status_period_s, heartbeat_period_s,
@@ -55,7 +56,7 @@ from hydrarc.daemon.control import CONTROLLER_NAMES, ControllerParams
 from hydrarc.daemon.estimation import SpoolEstimatorParams, VelocityObserverParams
 from hydrarc.daemon.cycle.jog import JogParams
 from hydrarc.daemon.identification import EstimationSection, IarcParams
-from hydrarc.daemon.plausibility import ChatteringParams, FrozenEncoderParams, FrozenPressureParams
+from hydrarc.daemon.plausibility import ChatteringParams, FrozenEncoderParams, FrozenPressureParams, OverloadParams
 from hydrarc.daemon.service.rt import RealtimeConfig
 from hydrarc.daemon.supervisor import SupervisorConfig
 from hydrarc.daemon.trajectory import TRAJECTORY_NAMES, TrajectoryParams
@@ -162,6 +163,7 @@ class SensorInputConfig:
     frozen_encoder: FrozenEncoderParams = FrozenEncoderParams()  #: hydrarc.daemon.plausibility
     frozen_pressure: FrozenPressureParams = FrozenPressureParams()  #: hydrarc.daemon.plausibility
     chattering: ChatteringParams = ChatteringParams()  #: hydrarc.daemon.plausibility
+    overload: OverloadParams = OverloadParams()  #: hydrarc.daemon.plausibility
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from hydrarc.config import spec
 
 __all__ = ["FrozenEncoderParams", "FrozenEncoderCheck", "FrozenPressureParams", "FrozenPressureCheck",
-           "ChatteringParams", "ChatteringMonitor"]
+           "ChatteringParams", "ChatteringMonitor", "OverloadParams", "OverloadCheck"]
 
 
 @dataclass(frozen=True)
@@ -145,6 +145,62 @@ class FrozenPressureCheck:
         if n <= 0 or self.count < n:
             return False
         return max(ring) - min(ring) >= self.spool_swing_m
+
+
+# -- a load beyond the stall force ---------------------------------------------------------------
+
+@dataclass(frozen=True)
+class OverloadParams:
+    """``sensors.overload:`` of the daemon config (measured in docs/reliability.md, issue 22)."""
+
+    cycles: int = spec(50, ge=0, le=10000,
+                       doc="fresh PRESSURE samples in a row with |P1 - P2| >= supply_fraction x PS -> OVERLOAD; "
+                           "0: off [cycles]")
+    supply_fraction: float = spec(1.0, gt=0.0, le=2.0,
+                                  doc="'at the stall force': the load pressure |P1 - P2| at or above this "
+                                      "fraction of the supply pressure PS")
+
+
+class OverloadCheck:
+    """The load pressure at the actuator's stall force for ``cycles`` fresh samples in a row: a load
+    the axis cannot hold (OVERLOAD).
+
+    Why this is the test: the largest force a valve-controlled cylinder makes is ``A Ps`` (one
+    chamber at supply, the other at tank; the paper's axis 3.35e-4 m2 x 10.34 MPa = 3.47 kN). A
+    load beyond it drives the piston back against the supply: the loaded chamber is compressed
+    above PS (its flow reverses through the valve into the supply line), so ``|P1 - P2| >= PS``
+    lasts for as long as the load does -- until PRESSURE_LIMIT (13.5 MPa) or the soft limit, far
+    from where it started. A load the axis can hold reaches the stall force only in the step's
+    transient, while the law builds up the pressure: measured (lockstep, sine, 12 noise seeds and
+    step instants each), 12 samples at 3 kN with the rig's set, 43 with the paper's (r1k), 19 at
+    3.3 kN (rig), 0 at 1.5 kN; a 6 kN step stays there until PRESSURE_LIMIT at 104, a 4 kN step
+    until POSITION_LIMIT at 311. 50 samples catches both with a tracking error of 33 mm (6 kN)
+    and 10 mm (4 kN) instead of 115 mm and the soft limit. The edge, by design: a load at 95 % of
+    the stall force with the paper's set (r1k, 3.3 kN) rides the stall force for 85-107 samples of
+    its step and trips -- a load that leaves the axis no margin to follow a trajectory.
+    """
+
+    __slots__ = ("cycles", "supply_fraction", "count")
+
+    def __init__(self, cycles: int, supply_fraction: float) -> None:
+        self.cycles = cycles
+        self.supply_fraction = supply_fraction
+        self.count = 0
+
+    def reset(self) -> None:
+        """Forget the run (the law disengaged)."""
+        self.count = 0
+
+    def update(self, p1_pa: float, p2_pa: float, supply_pa: float) -> bool:
+        """One fresh pressure sample [Pa]; True once ``cycles`` of them in a row had the load
+        pressure at or beyond ``supply_fraction`` x PS."""
+        load_pa = p1_pa - p2_pa
+        limit_pa = self.supply_fraction * supply_pa
+        if load_pa >= limit_pa or -load_pa >= limit_pa:
+            self.count += 1
+        else:
+            self.count = 0
+        return 0 < self.cycles <= self.count
 
 
 # -- the law's chattering ------------------------------------------------------------------------

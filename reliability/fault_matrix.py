@@ -289,7 +289,7 @@ INJECTIONS = [
               scenario=lambda t0: ScenarioConfig(valve_faults=(ValveFaultInjection(at_s=t0),))),
     Injection("valve FAILSAFE (corrupted VALVE_CMD)", "VALVE_FAILSAFE", node_hook=_corrupt_one_command()),
     Injection("position limit (the encoder reads 0.175 m)", "POSITION_LIMIT", hook=_encoder_reads(0.175)),
-    Injection("load step 6 kN (beyond the stall force)", "PRESSURE_LIMIT",
+    Injection("load step 6 kN (beyond the stall force)", "OVERLOAD",
               scenario=lambda t0: ScenarioConfig(forces=(ForceProfile(force_n=6000.0, start_s=t0),))),
     Injection("pressure limit (supply lost to 4 MPa)", "PRESSURE_LIMIT",
               scenario=lambda t0: ScenarioConfig(parameter_changes=(ParameterChange(at_s=t0, supply_pa=4.0e6),))),

@@ -36,13 +36,47 @@ def test_a_hard_move_that_cavitates_a_chamber_is_no_sensor_fault():
     assert s["pressure_over_range_samples"] > 0  # counted, reported
 
 
-def test_a_6kn_load_step_is_no_sensor_fault():
-    """6 kN is more than the axis can hold (A Ps = 3.5 kN): the load pushes the piston and the
-    chamber pressure rises over the 13.5 MPa limit -- a pressure limit, not a broken sensor."""
-    scenario = ScenarioConfig(forces=(ForceProfile(kind="constant", force_n=6000.0, start_s=0.3),))
-    r, sup, s = run(scenario=scenario)
-    assert sup.state == S.SAFE and sup.fault == F.PRESSURE_LIMIT
-    assert s["pressure_over_range_samples"] > 0
+@pytest.mark.parametrize("profile", ["native", "canopen"])
+@pytest.mark.parametrize("force_n", [6000.0, -6000.0, 4000.0])
+def test_a_load_beyond_the_stall_force_trips_overload_early(profile, force_n):
+    """More than the axis can hold (A Ps = 3.47 kN): the load drives the piston back, the loaded
+    chamber is compressed above the supply. Before (issue 22's first round) nothing saw it until a
+    chamber reached 13.5 MPa, PRESSURE_LIMIT 108 cycles after the step with the piston 115 mm off
+    its path (a 4 kN load: POSITION_LIMIT after 311); now OVERLOAD 50 samples at the stall force."""
+    scenario = ScenarioConfig(forces=(ForceProfile(kind="constant", force_n=force_n, start_s=0.3),))
+    r = rig(daemon_config(profile=profile), emulator_config(scenario, profile=profile))
+    sup = r.core.supervisor
+    n = run_until(r, lambda r: sup.state == S.SAFE, 1000)  # the step at cycle 300 (0.3 s)
+    assert sup.fault == F.OVERLOAD
+    assert 350 <= n <= 360                   # the pressure built, then 50 samples at the stall force
+    assert abs(r.core.error_m) < 0.04        # off the path by 33-35 mm at the trip, not 115 mm
+    if profile == "native":  # the native transducer's status bit (CANopen: see the over-range tests)
+        assert r.core.summary()["pressure_over_range_samples"] > 0
+
+
+@pytest.mark.parametrize("parameter_set", ["rig", "r1k"])
+@pytest.mark.parametrize("force_n", [3000.0, -3000.0, 1500.0])
+def test_a_load_the_axis_can_hold_keeps_tracking(parameter_set, force_n):
+    """3 kN (87 % of the stall force) reaches it in the step's transient only: 12 samples with the
+    rig's set, up to 43 with the paper's (r1k) -- under the check's 50."""
+    scenario = ScenarioConfig(forces=(ForceProfile(kind="constant", force_n=force_n, start_s=0.3),))
+    r, sup, s = run(scenario=scenario, cycles=2000, parameter_set=parameter_set)
+    assert sup.state == S.TRACKING, sup.fault
+    assert r.core.overload.count < 50
+
+
+def test_overload_check_counts_fresh_samples_at_the_stall_force_in_a_row():
+    from hydrarc.daemon.plausibility import OverloadCheck
+
+    ck = OverloadCheck(3, 1.0)
+    ps = 10e6
+    assert not ck.update(10e6, 0.0, ps) and not ck.update(11e6, 0.5e6, ps)   # 2 of 3
+    assert not ck.update(9e6, 0.5e6, ps)                                     # 8.5 MPa: the run ends
+    assert [ck.update(0.0, 10.2e6, ps) for _ in range(4)] == [False, False, True, True]  # either direction
+    ck.reset()
+    assert not ck.update(12e6, 0.0, ps)
+    off = OverloadCheck(0, 1.0)
+    assert not any(off.update(13e6, 0.0, ps) for _ in range(100))
 
 
 @pytest.mark.parametrize("profile", ["native", "canopen"])

@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING
 from hydrarc.daemon.control import Controller, make_controller
 from hydrarc.daemon.control.iarc import IarcController, make_iarc
 from hydrarc.daemon.identification import AxisEstimator, Baseline
-from hydrarc.daemon.plausibility import ChatteringMonitor, FrozenEncoderCheck, FrozenPressureCheck
+from hydrarc.daemon.plausibility import ChatteringMonitor, FrozenEncoderCheck, FrozenPressureCheck, OverloadCheck
 from hydrarc.daemon.supervisor import Supervisor, SupervisorInputs
 from hydrarc.daemon.telemetry import TelemetryFrames, cycles_for_period
 from hydrarc.dbc.enums import ControllerId, DaemonState, FaultCode
@@ -137,6 +137,8 @@ class ControlCycle:
         fp = cfg.sensors.frozen_pressure
         self.frozen_pressure = FrozenPressureCheck(
             fp.cycles, fp.spool_swing_fraction * cfg.controller.params.plant.valve_gain_m_per_a * limit_a)
+        ol = cfg.sensors.overload
+        self.overload = OverloadCheck(ol.cycles, ol.supply_fraction)
         ch = cfg.sensors.chattering
         self.chattering = ChatteringMonitor(ch.window_cycles, ch.full_scale_fraction * limit_a, ch.share)
         self._chattering_safe = ch.safe
@@ -311,10 +313,13 @@ class ControlCycle:
             self.stats.tracking(e)
             if w.pres_fresh and self.frozen_pressure.update(w.p1_pa, w.p2_pa, spool_m):
                 sup.trip(FaultCode.PRESSURE_FROZEN)  # a stuck transducer: SAFE this cycle
+            if w.pres_fresh and self.overload.update(w.p1_pa, w.p2_pa, w.supply_pa):
+                sup.trip(FaultCode.OVERLOAD)  # a load the axis cannot hold: SAFE this cycle
         else:
             self.planner.disengage()
             self.frozen_encoder.reset()
             self.frozen_pressure.reset()
+            self.overload.reset()
             self.desired_m = position_m
             self.error_m = 0.0
             if sup.state == DaemonState.JOG:
