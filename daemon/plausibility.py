@@ -97,7 +97,7 @@ class FrozenPressureParams:
     cycles: int = spec(20, ge=0, le=1000,
                        doc="fresh PRESSURE samples in a row with P1 and P2 unchanged while the spool swung "
                            "-> PRESSURE_FROZEN; 0: off [cycles]")
-    spool_swing_fraction: float = spec(0.2, gt=0.0, le=2.0,
+    spool_swing_fraction: float = spec(0.02, gt=0.0, le=2.0,
                                        doc="'swung': the spool's range over those samples >= this fraction of "
                                            "its stroke at the current limit (Kv * current_limit_a)")
 
@@ -108,12 +108,18 @@ class FrozenPressureCheck:
 
     Why it can be told: the load pressure obeys ``(Vt / 4 beta_e) dPL/dt = QL - A x2 - Ct PL``
     (the paper's eq. 2); with PL constant the flow ``QL ~ Kq xv sqrt(Ps - sgn(xv) PL)`` must be
-    matched by the piston's velocity alone, and a spool swing of a fifth of its stroke in 20 ms
-    changes that flow by a fifth of the rated flow -- a velocity change the unchanged pressure
-    (hence unchanged force, ``m dx2/dt = A PL - b x2 - F``) cannot accelerate the mass to. Where
-    it cannot be told: a transducer stuck while the valve holds still (a standing axis, a steady
-    load, a steady slow motion) reads what a healthy one would; the supply pressure PS, regulated
-    and constant, never. Those are documented (docs/reliability.md), not detected.
+    matched by the piston's velocity alone, and the unchanged pressure (hence unchanged force,
+    ``m dx2/dt = A PL - b x2 - F``) cannot change that velocity. How small a swing is proof: 2 %
+    of the stroke (65 um of 3.24 mm) changes QL by 5.1e-6 m3/s at PL = 0 (Kq 3.42e-5, sqrt(Ps/2));
+    for the piston to absorb it (dv = QL / A = 15 mm/s) within the 20 samples the mass (100 kg)
+    needs 76 N more, a load-pressure change of 0.23 MPa -- 900 times the transducer's 250 Pa step;
+    not absorbed, the oil's compression changes PL faster still. The earlier 20 % missed a stuck
+    transducer on the fast sine with the rig's set (issue 17), whose spool swings 2.6 % of its
+    stroke in 20 samples (median) and never 20 % after the first second; the standing axis's
+    jitter stays below 0.4 % (hold, both sets), so 2 % keeps a 5x margin over a rest. Where it
+    cannot be told: a transducer stuck while the valve holds still (a standing axis, a steady
+    load, a steady slow motion) reads what a healthy one would; the supply pressure PS,
+    regulated and constant, never. Those are documented (docs/reliability.md), not detected.
     """
 
     __slots__ = ("cycles", "spool_swing_m", "count", "_p1", "_p2", "_spool", "_pos")

@@ -4,6 +4,8 @@ a frozen pressure transducer -- each case first reproduced on the code before it
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 from lockstep_util import daemon_config, emulator_config, rig, run_until
 
@@ -158,17 +160,30 @@ def test_a_forged_native_encoder_after_the_real_one_is_rejected_by_its_counter()
 
 # -- a frozen pressure transducer -----------------------------------------------------------------
 
+@pytest.mark.parametrize("parameter_set", ["rig", "r1k"])
 @pytest.mark.parametrize("trajectory", ["sine", "fast-sine", "point-to-point", "hold"])
-def test_a_stuck_pressure_transducer_is_caught_where_the_spool_swings(trajectory):
-    """Before: not detected (harmless here: the law runs on a stale load pressure). Now: P1 and
-    P2 bit-for-bit unchanged over 20 samples while the spool swung >= 20 % of its stroke."""
+def test_a_stuck_pressure_transducer_is_caught_where_the_spool_swings(trajectory, parameter_set):
+    """Before: not detected (harmless here: the law runs on a stale load pressure). Then: P1 and
+    P2 bit-for-bit unchanged over 20 samples while the spool swung >= 20 % of its stroke, which
+    with the rig's set (the default) missed the fast sine for 12 s (its spool swings 2.6 % in 20
+    samples); now >= 2 %: caught 90-126 cycles after the transducer stuck (point-to-point r1k 20)."""
     scenario = ScenarioConfig(sensor_faults=(SensorFault(sensor="pressure", kind="stuck", start_s=0.5),))
-    # the fast sine with the paper's set: with the rig's set (the default) the spool swings less
-    # than the check's 20 % of its stroke there and a stuck transducer is not caught in 12 s (a
-    # known gap, issue 22's note); sine, point-to-point and hold are caught with the rig's set
-    paper_set = {"parameter_set": "r1k"} if trajectory == "fast-sine" else {}
-    r, sup, s = run(trajectory, scenario, cycles=4500, **paper_set)
+    r, sup, s = run(trajectory, scenario, cycles=1000, parameter_set=parameter_set)
     assert sup.state == S.SAFE and sup.fault == F.PRESSURE_FROZEN
+
+
+@pytest.mark.parametrize("parameter_set", ["rig", "r1k"])
+@pytest.mark.parametrize("trajectory", ["sine", "fast-sine", "point-to-point", "hold"])
+def test_a_quiet_healthy_transducer_never_trips_the_frozen_pressure_check(trajectory, parameter_set):
+    """The false alarm the lower swing threshold could bring: a transducer without noise (only its
+    250 Pa steps) reads the same value in a row where the pressure truly stands still -- then the
+    spool does not swing 2 % of its stroke (a rest's jitter < 0.4 %)."""
+    ecfg = emulator_config()
+    ecfg = dataclasses.replace(ecfg, sensors=dataclasses.replace(
+        ecfg.sensors, pressure=dataclasses.replace(ecfg.sensors.pressure, noise_pa=0.0)))
+    r = rig(daemon_config(trajectory=trajectory, parameter_set=parameter_set), ecfg)
+    sup = r.core.supervisor
+    assert run_until(r, lambda r: sup.state == S.SAFE, 3000) == -1, sup.fault
 
 
 @pytest.mark.parametrize("trajectory, disturbance", [("sine", False), ("sine", True), ("fast-sine", False),
