@@ -101,7 +101,7 @@ def test_hydrarcd_starts_the_devices_and_tracks_over_the_pdos(tmp_path, emulated
                "--duration", "1.0", "--summary-json", str(summary_path)])
     err = capsys.readouterr().err
     assert rc == 0, err
-    assert "CANopen devices configured (35 SDO writes, each read back) and OPERATIONAL" in err
+    assert "CANopen devices configured (38 SDO writes, each read back) and OPERATIONAL" in err
     s = json.loads(summary_path.read_text())
     assert s["state"] == "TRACKING" and s["fault"] == "NONE" and s["device_faults"] == {}
     assert s["cycles"] == 1000 and s["max_abs_error_m"] < 1e-3
@@ -155,7 +155,7 @@ def test_a_vendors_eds_by_config_is_used_for_the_start_up(tmp_path, emulated_rig
                "--channel", channel, "--duration", "0.2"])
     err = capsys.readouterr().err
     assert rc == 0, err
-    assert "CANopen devices configured (35 SDO writes, each read back)" in err
+    assert "CANopen devices configured (38 SDO writes, each read back)" in err
 
 
 def _eds_without(tmp_path, section: str) -> str:

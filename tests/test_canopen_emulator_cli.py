@@ -103,7 +103,7 @@ def test_the_shipped_canopen_configs_run_the_sine_through_the_emulators_process_
     err = capsys.readouterr().err
     assert rc == 0, err
     assert result == {"rc": 0}
-    assert "CANopen devices configured (35 SDO writes, each read back) and OPERATIONAL" in err
+    assert "CANopen devices configured (38 SDO writes, each read back) and OPERATIONAL" in err
     s = json.loads(summary_path.read_text())
     assert s["state"] == "TRACKING" and s["fault"] == "NONE" and s["device_faults"] == {}
     assert s["cycles"] == 1000 and s["max_abs_error_m"] < 1e-3

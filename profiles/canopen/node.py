@@ -24,6 +24,10 @@ The object dictionary drives the devices (CiA 301 §7.2, §7.4.8):
 * **NMT states obeyed, each device on its own**: PDOs only in OPERATIONAL, SDO in
   PRE-OPERATIONAL and OPERATIONAL, nothing but NMT in STOPPED; a device sends its TPDOs whatever
   the other devices' states;
+* **synchronous window length 0x1007** (us, 0: none; re-read when written): in realtime a
+  device whose SYNC is served later than that after it arrived sends none of its synchronous
+  TPDOs for it (CiA 301: a synchronous PDO is sent within the window or not at all), counted
+  in ``tpdos_window_passed``; without a window the node's own guard stays (3/4 of a period);
 * **SYNC with and without counter** (DLC 0, or DLC 1 with the counter 1..240 of 0x1019); any other
   length is no SYNC and each device sends EMCY 0x8240 (unexpected SYNC data length) once until a
   good SYNC comes;
@@ -121,6 +125,7 @@ class _Device:
         self.tpdos: list[_Tpdo] = []
         self.rpdos: list[PdoParams] = []
         self.heartbeat_ms = 0
+        self.sync_window_ns = 0  # 0x1007 [us] -> ns; 0: no window
         self.next_hb_ns: int | None = None       # on emulator time
         self.next_hb_wall_ns: int | None = None  # on the wall clock (before the first SYNC, a silent bus)
         self.pending: list[tuple[PdoParams, bytes]] = []  # synchronous RPDOs for the next SYNC
@@ -148,6 +153,7 @@ class _Device:
                     self.tpdos.append(t)
                 else:
                     self.rpdos.append(params)
+            self.sync_window_ns = slave.value(0x1007, 0) * 1000 if 0x1007 in slave.node.object_dictionary else 0
             ms = slave.value(0x1017, 0)
             if ms != self.heartbeat_ms:
                 self.heartbeat_ms = ms
@@ -221,6 +227,7 @@ class CanopenEmulatorNode:
         self.pdo_length_errors = 0
         self.syncs_superseded = 0   #: realtime: SYNCs whose TPDOs were not sent, a newer one already received
         self.syncs_read_late = 0    #: realtime: SYNCs whose TPDOs were not sent, read > 3/4 of a period after arrival
+        self.tpdos_window_passed = 0  #: realtime: synchronous TPDOs not sent, their SYNC served after 0x1007
         self.period_ns = round(cfg.timing.period_s * 1e9)
         #: realtime on the real clock: a frame's time is its kernel receive timestamp
         self.rx_timestamps = self.realtime and clock_ns is time.monotonic_ns
@@ -429,7 +436,9 @@ class CanopenEmulatorNode:
                 slave.node.data_store.clear()
                 slave.set_state(NmtState.PRE_OPERATIONAL)
         t_ns = rig.t_ns
-        if answer and self.realtime and self._clock_ns() - now > (3 * self.period_ns) // 4:
+        served_after_ns = self._clock_ns() - now if self.realtime else 0
+        if answer and served_after_ns > (3 * self.period_ns) // 4 and not any(
+                d.sync_window_ns for d in self._dev.values()):
             # read more than 3/4 of a period after it arrived (starved): the daemon's next SYNC
             # is due, and TPDOs now -- which carry no SYNC counter -- would be taken for its
             self.syncs_read_late += 1
@@ -438,13 +447,15 @@ class CanopenEmulatorNode:
             self.syncs_superseded += 1
         for dev in self._dev.values():
             if dev.slave.state == NmtState.OPERATIONAL:
-                self._transmit(dev, t_ns, answer)
+                w = dev.sync_window_ns
+                self._transmit(dev, t_ns, answer, window_passed=answer and 0 < w < served_after_ns)
         self._heartbeats(t_ns, wall=False)
         self.syncs_served += 1
 
-    def _transmit(self, dev: _Device, t_ns: int, send: bool = True) -> None:
+    def _transmit(self, dev: _Device, t_ns: int, send: bool = True, window_passed: bool = False) -> None:
         """The device's TPDOs at this SYNC, each as its transmission type says; without ``send``
-        (a superseded or starved SYNC, :meth:`serve_backlog`) the SYNC is counted, nothing sent."""
+        (a superseded or starved SYNC, :meth:`serve_backlog`) the SYNC is counted, nothing sent;
+        with ``window_passed`` (its 0x1007 over) its synchronous TPDOs are not sent."""
         for t in dev.tpdos:
             p = t.params
             if not p.valid or not p.length:
@@ -458,6 +469,9 @@ class CanopenEmulatorNode:
                     t.syncs = 0
                 if not dev.sampled or not send:
                     continue  # no sample at this SYNC (a sensor dropout): nothing to send
+                if window_passed:
+                    self.tpdos_window_passed += 1
+                    continue
                 payload = dev.payload(p)
                 if tt == 0 and payload == t.last:
                     continue  # acyclic synchronous: only when the values changed

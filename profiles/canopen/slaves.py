@@ -145,7 +145,7 @@ class EmulatedSlave:
         self.package_heartbeat = True
         self.lock = threading.RLock()  #: held while NMT or an SDO request changes the dictionary
         self.writes: list[tuple[int, int, int]] = []  #: accepted SDO writes (index, subindex, raw value)
-        self.generation = 0  #: counts the changes of PDO parameters, 0x1016/0x1017 and NMT state
+        self.generation = 0  #: counts the changes of PDO parameters, 0x1007/0x1016/0x1017 and NMT state
         #: called after an NMT transition as ``on_state(slave, old, new)`` and after a reset as
         #: ``on_reset(slave, communication_only)`` (both from the thread that received the command)
         self.on_state: Callable[[EmulatedSlave, NmtState, NmtState], None] | None = None
@@ -357,7 +357,7 @@ class EmulatedSlave:
         if index == 0x1003:  # 0 clears the history
             for sub in list(self.node.data_store.get(0x1003, {})):
                 del self.node.data_store[0x1003][sub]
-        if index in _PDO_PARAMS or index in (0x1016, 0x1017, 0x1029):
+        if index in _PDO_PARAMS or index in (0x1007, 0x1016, 0x1017, 0x1029):
             self.generation += 1
         self.writes.append((index, subindex, value))
 
