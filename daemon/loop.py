@@ -79,6 +79,16 @@ _PEER_POLL_S = 0.001
 LOCKSTEP_PEER_CEILING_S = 10.0
 #: most frames taken by one non-blocking drain (a cycle carries ~6)
 _MAX_DRAIN = 64
+
+#: a bus receive timestamp older than this (or later than the clock now) is not on the loop's
+#: clock -- a hardware interface's own time base, a wall-clock step -- and the read time is used
+RX_TIMESTAMP_MAX_AGE_NS = 100_000_000
+
+
+def wall_clock_offset_ns() -> int:
+    """python-can's ``Message.timestamp`` clock (the wall clock: SocketCAN's kernel receive
+    timestamp, ``virtual``'s send time) minus the monotonic clock [ns], read now."""
+    return time.time_ns() - time.monotonic_ns()
 #: VALVE_CMD send failures in a row (full TX queue, bus-off) after which the daemon goes SAFE
 #: (the core's command ledger counts them: hydrarc.daemon.cycle.ledger)
 COMMAND_SEND_FAILURES_TO_SAFE = SEND_FAILURES_TO_SAFE
@@ -123,6 +133,13 @@ class DaemonLoop:
     baseline_store : BaselineStore or None
         Where a learnt or cleared condition-monitoring baseline is written
         (:mod:`hydrarc.daemon.service.baseline_store`); None: kept in memory only.
+    rx_timestamp_offset_ns : callable() -> int, None or "auto"
+        A frame's receive time is its bus timestamp (``Message.timestamp`` [s]) minus this offset
+        [ns] to the loop's clock, where that lands within ``RX_TIMESTAMP_MAX_AGE_NS`` before now;
+        else (and with None) the clock when the loop reads it. "auto": the wall clock's offset
+        (:func:`wall_clock_offset_ns`) in realtime timing on the monotonic clock, else None.
+        What it is for: the CANopen edge's stale check (a TPDO received before this cycle's
+        SYNC went out is never its sample) needs when a frame arrived, not when it was read.
     lockstep_peer_done : callable(n_syncs) or None
         Lockstep with an emulator in the same process (:mod:`hydrarc.harness.inprocess`): true once the
         emulator has handled the first ``n_syncs`` SYNCs, i.e. every frame of its answer is in
@@ -141,7 +158,7 @@ class DaemonLoop:
                  record_capacity: int = 200_000,
                  on_cycle: Callable[[ControlCycle], None] | None = None, control=None,
                  freshness_store=None, lockstep_peer_done: Callable[[int], bool] | None = None,
-                 baseline_store=None) -> None:
+                 baseline_store=None, rx_timestamp_offset_ns: Callable[[], int] | None | str = "auto") -> None:
         if timing not in ("lockstep", "realtime"):
             raise ValueError(f"timing: unknown mode {timing!r}")
         self.core = core
@@ -160,6 +177,14 @@ class DaemonLoop:
         self.max_start_late_ns = int(max_start_late_s * 1e9)
         self._t_origin_ns = 0  # realtime: the first deadline, control time 0
         self.clock_ns = clock_ns
+        self._rx_offset_ns: Callable[[], int] | None
+        if isinstance(rx_timestamp_offset_ns, str):  # "auto": where the timestamps are on a known clock
+            self._rx_offset_ns = wall_clock_offset_ns if (
+                timing == "realtime" and clock_ns is time.monotonic_ns) else None
+        else:
+            self._rx_offset_ns = rx_timestamp_offset_ns
+        self.rx_timestamps_used = 0      #: frames timed by the bus's receive timestamp
+        self.rx_timestamps_ignored = 0   #: frames whose timestamp was not on the loop's clock
         self.record_timing = record_timing
         self.timing = LoopTiming(stats=core.stats,
                                  records=TimingRecords(record_capacity) if record_timing else None)
@@ -217,7 +242,18 @@ class DaemonLoop:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.core.on_foreign_frame()
             return
-        self.core.on_frame(msg.arbitration_id, msg.data, msg.dlc, self.clock_ns())
+        now = self.clock_ns()
+        offset = self._rx_offset_ns
+        if offset is not None and msg.timestamp:
+            # when the frame arrived, not when this loop got to it: a TPDO that came before this
+            # cycle's SYNC went out but was read after it (the loop busy, stalled) is stale
+            rx = int(msg.timestamp * 1e9) - offset()
+            if now - RX_TIMESTAMP_MAX_AGE_NS <= rx <= now:
+                now = rx
+                self.rx_timestamps_used += 1
+            else:
+                self.rx_timestamps_ignored += 1
+        self.core.on_frame(msg.arbitration_id, msg.data, msg.dlc, now)
 
     def _receive_until(self, until_ns: int, stop_when_complete: bool, law_samples_only: bool = False) -> None:
         """Feed received frames to the core until ``until_ns`` (or the cycle's samples are in:
@@ -462,6 +498,7 @@ class DaemonLoop:
             # everything else (a preemption before this point makes a late sample, not a wrong one)
             t_sync = clock()
             self._send(self._sync_msg, sync_payload)
+            core.sync_sent(t_sync)
             # the law needs ENCODER and PRESSURE only; VALVE_STATUS (monitoring, every 5th
             # cycle) is not waited for: the core accounts it when it arrives after the compute
             self._receive_until(t_sync + self.sample_window_ns, stop_when_complete=True, law_samples_only=True)

@@ -210,6 +210,7 @@ class World:
         if self._queue and self._queue[0][0] <= limit:
             t, _, msg = heapq.heappop(self._queue)
             self._advance(t)
+            msg.timestamp = t / 1e9  # its arrival on the simulated clock, as a kernel receive timestamp
             return msg
         self._advance(limit)
         return None

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 
+import can
 import pytest
 
 from hydrarc.canbus import BusConfig
@@ -229,3 +230,87 @@ def test_stale_tpdos_past_the_next_sync_are_kept_out_by_the_devices_synchronous_
     assert with_window["state"] == "TRACKING" and with_window["max_abs_error_m"] < 60e-6
     assert without["max_abs_error_m"] > 2 * with_window["max_abs_error_m"]
     assert with_window["duplicate_samples"] == 0 < without["duplicate_samples"]
+
+
+class _CaptureBus(can.BusABC):
+    """The node's bus in a unit test: what it sends, by frame ID."""
+
+    def __init__(self) -> None:  # noqa: D107 (no super().__init__: no config merging)
+        self.sent: list[int] = []
+        self._filters = None
+        self._periodic_tasks = []
+        self.channel_info = "capture"
+
+    def send(self, msg, timeout=None) -> None:  # noqa: ARG002
+        self.sent.append(msg.arbitration_id)
+
+    def _recv_internal(self, timeout):  # pragma: no cover
+        return None, False
+
+
+@pytest.mark.parametrize("window_us, sent", [(800, False), (1000, True)])
+def test_a_device_sends_no_synchronous_tpdo_for_a_sync_served_after_its_0x1007(window_us, sent):
+    """CiA 301: a synchronous PDO is sent within the synchronous window after its SYNC or not at
+    all. The start-up writes devices.sync_window_us to 0x1007; a SYNC the node serves 0.9 ms after
+    it arrived (its process starved) gets no TPDOs with a 0.8 ms window, and its TPDOs with a 1 ms
+    one (before: a fixed 3/4-period guard of the node's, whatever the devices were told)."""
+    m = CONTRACT.message
+    ecfg = load_emulator_config("config/emulator-canopen.yaml", interface="virtual", channel="unused",
+                                timing="realtime")
+    devices = dataclasses.replace(load_daemon_config("config/daemon-canopen.yaml").devices.canopen,
+                                  sync_window_us=window_us)
+    net = canopen.Network()
+    net.connect(interface="virtual", channel=f"test-canopen-rt-{next(_channels)}", receive_own_messages=False)
+    clock = [0]
+    bus = _CaptureBus()
+    node = CanopenEmulatorNode(ecfg, bus, net, CONTRACT, ecfg.devices.canopen.devices_config(),
+                               clock_ns=lambda: clock[0])
+    try:
+        fixtures.as_started(node, devices)
+        sync_id, tpdos = m("SYNC").frame_id, {m("ENCODER_TPDO1").frame_id, m("PRESSURE_TPDO1").frame_id}
+        for k in range(1, 4):  # served at once: answered
+            clock[0] = k * MS
+            node.handle(can.Message(arbitration_id=sync_id, data=[k], dlc=1, is_extended_id=False), k * MS)
+        assert tpdos <= set(bus.sent) and node.tpdos_window_passed == 0
+        bus.sent.clear()
+        clock[0] = 4 * MS + 900_000  # SYNC 4 served 0.9 ms after it arrived
+        node.handle(can.Message(arbitration_id=sync_id, data=[4], dlc=1, is_extended_id=False), 4 * MS)
+        assert (tpdos <= set(bus.sent)) == sent
+        assert node.tpdos_window_passed == (0 if sent else 2)
+    finally:
+        node.stop()
+        net.disconnect()
+
+
+def test_the_loop_times_frames_by_the_bus_receive_timestamp_so_a_stale_tpdo_is_caught():
+    """Issue 22: the CANopen edge's "received before its SYNC" check compared the time the loop
+    *read* a frame with the SYNC's, so it never fired: a TPDO that arrived before this cycle's
+    SYNC but was read after it (the loop stalled, busy) was this cycle's sample. With the bus's
+    receive timestamps (here the simulated clock's, as SocketCAN's kernel timestamp) it is
+    stale. Arrivals stretched x1.3 with 1 % stalls (seeds 1, 2): 5-6 stale TPDOs in 3 s."""
+    stale = {}
+    for timestamps in (False, True):
+        r = Run(TimingModel(arrival_scale=1.3, stall_rate=1e-2), 1)
+        try:
+            if timestamps:
+                r.loop._rx_offset_ns = lambda: 0  # the simulated clock is the loop's
+            r.loop.run(max_cycles=3000)
+            assert r.core.summary()["state"] == "TRACKING"
+            stale[timestamps] = r.core.window.stale_frames
+            assert (r.loop.rx_timestamps_used > 0) == timestamps and r.loop.rx_timestamps_ignored == 0
+        finally:
+            r.close()
+    assert stale[False] == 0 < stale[True]
+
+
+def test_a_bus_timestamp_off_the_loops_clock_is_not_used():
+    """A hardware interface's own time base (or a wall-clock step) must not make every frame
+    stale: a timestamp more than 100 ms old or in the future is ignored (the read time used)."""
+    r = Run(IDEAL, 1)
+    try:
+        r.loop._rx_offset_ns = lambda: 10**12  # timestamps 1000 s behind the loop's clock
+        r.loop.run(max_cycles=300)
+        assert r.core.summary()["state"] == "TRACKING" and r.core.window.stale_frames == 0
+        assert r.loop.rx_timestamps_used == 0 < r.loop.rx_timestamps_ignored
+    finally:
+        r.close()

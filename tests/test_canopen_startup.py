@@ -7,6 +7,8 @@ python-can's in-process ``virtual`` bus, each on its own ``canopen.Network``.
 
 from __future__ import annotations
 
+import dataclasses
+
 import itertools
 
 import pytest
@@ -75,6 +77,16 @@ def test_plan_sets_heartbeats_and_the_valve_modes():
     assert plan[("valve", 0x6042, 0)] == 1                 # setpoint via bus
     assert plan[("valve", 0x6043, 0)] == 2                 # spool position, closed loop
     assert plan[("valve", 0x1400, 2)] == 1                 # RPDO on every SYNC
+
+
+def test_plan_writes_the_synchronous_window_to_every_device():
+    """Issue 22: 0x1007 was only a config key; without it on the devices a TPDO delayed past the
+    next SYNC reaches the daemon as that SYNC's sample."""
+    plan = {(w.device, w.index, w.subindex): w.value for w in startup_plan(CFG)}
+    for device in ("valve", "encoder", "pressure"):
+        assert plan[(device, 0x1007, 0)] == CFG.sync_window_us == 800
+    other = dataclasses.replace(CFG, sync_window_us=650)
+    assert {w.value for w in startup_plan(other) if w.index == 0x1007} == {650}
 
 
 def test_pdos_agree_with_the_dbc():

@@ -220,6 +220,11 @@ class ControlCycle:
         self.window.begin(self.timebase.control_ns(cycle_index), now_ns)
         return self.edge.sync_payload(self.window)
 
+    def sync_sent(self, now_ns: int) -> None:
+        """The open cycle's SYNC went out at ``now_ns`` (the receive clock): a sample received
+        before it answers an earlier SYNC (the CANopen edge's stale check)."""
+        self.window.sync_ns = now_ns
+
     def warm_up(self, law_cycles: int = 64) -> int:
         """The whole cycle run on a throw-away core first (:func:`.warmup.warm_up`); law cycles run."""
         from .warmup import warm_up
