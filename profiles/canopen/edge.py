@@ -8,8 +8,8 @@
   SYNC k (a PDO has no counter: its freshness is when it arrives); checked for DLC and ranges, a
   rejection counts as an E2E error, and so does a second TPDO of one sensor in one window (one of
   the two answers another SYNC: the window discards both); a TPDO received before this window's
-  SYNC went out is *stale*, never this SYNC's sample (the shell time-stamps a frame when it reads
-  it, so today this bites only where the receive time is the bus's). What keeps a TPDO delayed
+  SYNC went out is *stale*, never this SYNC's sample (the realtime shell times a frame by the
+  bus's receive timestamp, :class:`~hydrarc.daemon.loop.DaemonLoop`). What keeps a TPDO delayed
   past the next SYNC out of that SYNC's window is the devices' synchronous window length 0x1007
   (``devices.canopen.sync_window_us``, < the SYNC period less the bus latency): a device sends no
   synchronous PDO later than that after its SYNC (CiA 301), it discards it;
