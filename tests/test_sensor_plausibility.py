@@ -29,13 +29,22 @@ def run(trajectory="sine", scenario=None, cycles=4000, profile="native", **dkw):
 
 # -- pressure over-range: a status, not a fault -------------------------------------------------
 
-def test_a_hard_move_that_cavitates_a_chamber_is_no_sensor_fault():
+@pytest.mark.parametrize("profile", ["native", "canopen"])
+def test_a_hard_move_that_cavitates_a_chamber_is_no_sensor_fault(profile):
     """The point-to-point move cavitates chamber 2 on its deceleration (the soak's finding): the
     transducer clamps at 0 Pa and flags over-range; before, its Fault bit made SENSOR_FAULT. With
-    the paper's set: the rig's set (the default) does not cavitate on this move at all (0 samples)."""
-    r, sup, s = run("point-to-point", parameter_set="r1k")
+    the paper's set: the rig's set (the default) does not cavitate on this move at all (0 samples).
+    CANopen's TPDO has no status bit: a reading at the range's end is counted (session 3; before,
+    0 counted there)."""
+    r, sup, s = run("point-to-point", parameter_set="r1k", profile=profile)
     assert sup.state == S.TRACKING and sup.fault == F.NONE
     assert s["pressure_over_range_samples"] > 0  # counted, reported
+
+
+@pytest.mark.parametrize("profile", ["native", "canopen"])
+def test_no_over_range_is_counted_on_the_paper_sine(profile):
+    r, sup, s = run("sine", cycles=3000, profile=profile)
+    assert sup.state == S.TRACKING and s["pressure_over_range_samples"] == 0
 
 
 @pytest.mark.parametrize("profile", ["native", "canopen"])
@@ -52,8 +61,7 @@ def test_a_load_beyond_the_stall_force_trips_overload_early(profile, force_n):
     assert sup.fault == F.OVERLOAD
     assert 350 <= n <= 360                   # the pressure built, then 50 samples at the stall force
     assert abs(r.core.error_m) < 0.04        # off the path by 33-35 mm at the trip, not 115 mm
-    if profile == "native":  # the native transducer's status bit (CANopen: see the over-range tests)
-        assert r.core.summary()["pressure_over_range_samples"] > 0
+    assert r.core.summary()["pressure_over_range_samples"] > 0  # natively the status bit, CANopen the range's end
 
 
 @pytest.mark.parametrize("parameter_set", ["rig", "r1k"])

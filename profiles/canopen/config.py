@@ -51,6 +51,13 @@ class CanopenDevicesConfig:
         800, ge=1, le=1_000_000,
         doc="synchronous window length 0x1007 [us]: the devices send no synchronous PDO later than this after "
             "SYNC, and the daemon takes none received later as that SYNC's sample (stale); < the SYNC period")
+    # CiA 404 clamps a process value outside its measuring range at the range's end; the TPDO has
+    # no room for the AI status (0x6150), so a reading at the end is what the daemon can count
+    pressure_range_min_pa: float = spec(0.0, ge=-1.0e8, le=1.0e8,
+                                        doc="the transducer's measuring range, lower end (its data sheet) [Pa]: "
+                                            "a reading there is counted over-range")
+    pressure_range_max_pa: float = spec(16.0e6, ge=-1.0e8, le=1.0e8,
+                                        doc="the measuring range's upper end (full scale) [Pa]")
     sdo_timeout_s: float = spec(0.5, gt=0.0, le=10.0, doc="SDO response timeout at start-up [s]")
     operational_timeout_s: float = spec(
         1.0, gt=0.0, le=60.0,
@@ -70,6 +77,9 @@ class CanopenDevicesConfig:
                "encoder_node_id": self.encoder_node_id, "pressure_node_id": self.pressure_node_id}
         if len(set(ids.values())) != len(ids):
             raise ConfigError(f"devices: node IDs must differ, got {ids}")
+        if not self.pressure_range_min_pa < self.pressure_range_max_pa:
+            raise ConfigError("devices.pressure_range_min_pa: must be below pressure_range_max_pa "
+                              f"({self.pressure_range_min_pa:g} >= {self.pressure_range_max_pa:g})")
         if self.valve_heartbeat_consumer_ms <= self.heartbeat_producer_ms:
             raise ConfigError("devices.valve_heartbeat_consumer_ms: must exceed heartbeat_producer_ms "
                               f"({self.valve_heartbeat_consumer_ms} <= {self.heartbeat_producer_ms})")

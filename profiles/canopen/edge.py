@@ -12,7 +12,9 @@
   bus's receive timestamp, :class:`~hydrarc.daemon.loop.DaemonLoop`). What keeps a TPDO delayed
   past the next SYNC out of that SYNC's window is the devices' synchronous window length 0x1007
   (``devices.canopen.sync_window_us``, < the SYNC period less the bus latency): a device sends no
-  synchronous PDO later than that after its SYNC (CiA 301), it discards it;
+  synchronous PDO later than that after its SYNC (CiA 301), it discards it; a pressure reading
+  at an end of the transducer's measuring range (``pressure_range_min_pa`` / ``_max_pa``) is
+  counted over-range, as the native PRESSURE_OverRange bit (CiA 404 clamps there);
 * VALVE_TPDO1: the CiA 408 state bits of the status word, mapped to the supervisor's
   :class:`ValveState` (ACTIVE -> ENABLED, DISABLED/HOLD -> DISABLED, NOT_READY/INIT -> INIT, the
   fault states -> FAULT), and the actual spool (16384 = 100 % of the rated stroke) in metres for
@@ -125,6 +127,7 @@ class CanopenEdge(FrameEdge):
         self._i_enc = (enc.index("ENCODER_TPDO1_Position"), enc.index("ENCODER_TPDO1_Speed"))
         self._i_pres = (pres.index("PRESSURE_TPDO1_P1"), pres.index("PRESSURE_TPDO1_P2"),
                         pres.index("PRESSURE_TPDO1_PS"))
+        self._p_range = (dev.pressure_range_min_pa, dev.pressure_range_max_pa)
         self._i_vs = (vs.index("VALVE_TPDO1_State"), vs.index("VALVE_TPDO1_SpoolActual"))
         self.encoder_checker, self.pressure_checker = FrameChecker(enc), FrameChecker(pres)
         self.status_checker = FrameChecker(vs)
@@ -178,7 +181,13 @@ class CanopenEdge(FrameEdge):
         if self._stale(now_ns):
             return
         i_p1, i_p2, i_ps = self._i_pres
-        self.window.pressure(v[i_p1], v[i_p2], v[i_ps], 0)
+        p1, p2, ps = v[i_p1], v[i_p2], v[i_ps]
+        lo, hi = self._p_range
+        # over-range (a status, CiA 404): the transducer clamps at its range's end, and the TPDO
+        # carries no status bit -- a reading at the end is counted (one within half a kPa of it,
+        # the TPDO's step, is counted too: the frame cannot tell them apart)
+        over = p1 <= lo or p1 >= hi or p2 <= lo or p2 >= hi or ps <= lo or ps >= hi
+        self.window.pressure(p1, p2, ps, 0, 1 if over else 0)
 
     def _stale(self, now_ns: int) -> bool:
         """A sensor TPDO received before this window's SYNC went out: not this SYNC's sample
