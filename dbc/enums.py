@@ -98,7 +98,7 @@ class FaultCode(IntEnum):
     CHATTERING = 21             #: the command chattered at full scale (sensors.chattering.safe)
     PRESSURE_FROZEN = 22        #: P1 and P2 stood still while the spool swung (a stuck transducer)
     JOG_TIMEOUT = 23            #: a jog did not reach its target in the time its distance allows
-    OVERLOAD = 24               #: the load pressure stood at the stall force (|P1 - P2| >= PS): a load the axis cannot hold
+    OVERLOAD = 24               #: |P1 - P2| >= PS for N samples: a load beyond the stall force
 
 
 class ValveFaultBit(IntFlag):

@@ -372,6 +372,9 @@ CANOPEN_SAMPLE_INJECTIONS = [
     Injection("CANopen: ENCODER_TPDO1 past its 0x1007 window (the device discards it)", "ENCODER_TIMEOUT",
               hook=_delayed_tpdo(window=True), profile="canopen"),
     Injection("CANopen: pressure stuck", "PRESSURE_FROZEN", scenario=_sensor("pressure", "stuck"), profile="canopen"),
+    Injection("CANopen: load step 6 kN (beyond the stall force)", "OVERLOAD",
+              scenario=lambda t0: ScenarioConfig(forces=(ForceProfile(force_n=6000.0, start_s=t0),)),
+              profile="canopen"),
 ]
 
 ALL_INJECTIONS = INJECTIONS + CANOPEN_INJECTIONS + CANOPEN_SAMPLE_INJECTIONS
