@@ -39,7 +39,8 @@ from hydrarc.harness.lockstep import LockstepRig
 RSS_GROWTH_BOUND_BYTES = 4 << 20
 OBJECT_GROWTH_BOUND = 2000
 F = FaultCode
-LIMITS = {F.POSITION_LIMIT, F.PRESSURE_LIMIT, F.NONFINITE_OUTPUT}
+# what a load or mass event may rightly end in; OVERLOAD (issue 22, session 3): a load beyond the stall force
+LIMITS = {F.POSITION_LIMIT, F.PRESSURE_LIMIT, F.NONFINITE_OUTPUT, F.OVERLOAD}
 
 
 @dataclasses.dataclass
