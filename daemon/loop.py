@@ -83,6 +83,10 @@ _MAX_DRAIN = 64
 #: a bus receive timestamp older than this (or later than the clock now) is not on the loop's
 #: clock -- a hardware interface's own time base, a wall-clock step -- and the read time is used
 RX_TIMESTAMP_MAX_AGE_NS = 100_000_000
+#: added to a wall-clock bus timestamp (never past the clock now): ``Message.timestamp`` is a
+#: float of seconds since 1970, resolved to ~0.25 us today, and the offset between the clocks is
+#: read apart from it -- an answer a few us after the SYNC must not look as if it came before it
+WALL_CLOCK_SLACK_NS = 2_000
 
 
 def wall_clock_offset_ns() -> int:
@@ -137,7 +141,10 @@ class DaemonLoop:
         A frame's receive time is its bus timestamp (``Message.timestamp`` [s]) minus this offset
         [ns] to the loop's clock, where that lands within ``RX_TIMESTAMP_MAX_AGE_NS`` before now;
         else (and with None) the clock when the loop reads it. "auto": the wall clock's offset
-        (:func:`wall_clock_offset_ns`) in realtime timing on the monotonic clock, else None.
+        (:func:`wall_clock_offset_ns`, with ``WALL_CLOCK_SLACK_NS``) in realtime timing on the
+        monotonic clock, else None.
+    rx_timestamp_slack_ns : int
+        Added to each converted timestamp, never past the clock now (an explicit offset's).
         What it is for: the CANopen edge's stale check (a TPDO received before this cycle's
         SYNC went out is never its sample) needs when a frame arrived, not when it was read.
     lockstep_peer_done : callable(n_syncs) or None
@@ -158,7 +165,8 @@ class DaemonLoop:
                  record_capacity: int = 200_000,
                  on_cycle: Callable[[ControlCycle], None] | None = None, control=None,
                  freshness_store=None, lockstep_peer_done: Callable[[int], bool] | None = None,
-                 baseline_store=None, rx_timestamp_offset_ns: Callable[[], int] | None | str = "auto") -> None:
+                 baseline_store=None, rx_timestamp_offset_ns: Callable[[], int] | None | str = "auto",
+                 rx_timestamp_slack_ns: int = 0) -> None:
         if timing not in ("lockstep", "realtime"):
             raise ValueError(f"timing: unknown mode {timing!r}")
         self.core = core
@@ -179,10 +187,12 @@ class DaemonLoop:
         self.clock_ns = clock_ns
         self._rx_offset_ns: Callable[[], int] | None
         if isinstance(rx_timestamp_offset_ns, str):  # "auto": where the timestamps are on a known clock
-            self._rx_offset_ns = wall_clock_offset_ns if (
-                timing == "realtime" and clock_ns is time.monotonic_ns) else None
+            wall = timing == "realtime" and clock_ns is time.monotonic_ns
+            self._rx_offset_ns = wall_clock_offset_ns if wall else None
+            self._rx_slack_ns = WALL_CLOCK_SLACK_NS if wall else 0
         else:
             self._rx_offset_ns = rx_timestamp_offset_ns
+            self._rx_slack_ns = rx_timestamp_slack_ns
         self.rx_timestamps_used = 0      #: frames timed by the bus's receive timestamp
         self.rx_timestamps_ignored = 0   #: frames whose timestamp was not on the loop's clock
         self.record_timing = record_timing
@@ -247,9 +257,10 @@ class DaemonLoop:
         if offset is not None and msg.timestamp:
             # when the frame arrived, not when this loop got to it: a TPDO that came before this
             # cycle's SYNC went out but was read after it (the loop busy, stalled) is stale
-            rx = int(msg.timestamp * 1e9) - offset()
-            if now - RX_TIMESTAMP_MAX_AGE_NS <= rx <= now:
-                now = rx
+            slack = self._rx_slack_ns
+            rx = int(msg.timestamp * 1e9) - offset() + slack
+            if now - RX_TIMESTAMP_MAX_AGE_NS <= rx <= now + slack:
+                now = rx if rx < now else now
                 self.rx_timestamps_used += 1
             else:
                 self.rx_timestamps_ignored += 1

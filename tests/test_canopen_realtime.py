@@ -42,7 +42,8 @@ _channels = itertools.count()
 class Run:
     """Daemon and emulated CANopen rig on one simulated clock."""
 
-    def __init__(self, model: TimingModel, seed: int, *, trajectory: str = "sine", stalls=()) -> None:
+    def __init__(self, model: TimingModel, seed: int, *, trajectory: str = "sine", stalls=(),
+                 rx_offset_ns=None) -> None:
         m = CONTRACT.message
         dcfg = load_daemon_config("config/daemon-canopen.yaml")
         dcfg = dataclasses.replace(
@@ -79,7 +80,8 @@ class Run:
         self.loop = DaemonLoop(core, SimBus(world, "daemon"), Notifier(None), timing="realtime",
                                sensor_timeout_s=lp.sensor_timeout_s, sample_window_s=lp.sample_window_s,
                                spin_s=lp.spin_s, watchdog_s=lp.watchdog_s, command_guard_s=lp.command_guard_s,
-                               max_start_late_s=lp.max_start_late_s, clock_ns=world.daemon_clock)
+                               max_start_late_s=lp.max_start_late_s, clock_ns=world.daemon_clock,
+                               rx_timestamp_offset_ns=rx_offset_ns)
 
     def close(self) -> None:
         self.node.stop()
@@ -290,10 +292,9 @@ def test_the_loop_times_frames_by_the_bus_receive_timestamp_so_a_stale_tpdo_is_c
     stale. Arrivals stretched x1.3 with 1 % stalls (seeds 1, 2): 5-6 stale TPDOs in 3 s."""
     stale = {}
     for timestamps in (False, True):
-        r = Run(TimingModel(arrival_scale=1.3, stall_rate=1e-2), 1)
+        # the simulated bus stamps a frame's arrival on the simulated clock: the loop's
+        r = Run(TimingModel(arrival_scale=1.3, stall_rate=1e-2), 1, rx_offset_ns=(lambda: 0) if timestamps else None)
         try:
-            if timestamps:
-                r.loop._rx_offset_ns = lambda: 0  # the simulated clock is the loop's
             r.loop.run(max_cycles=3000)
             assert r.core.summary()["state"] == "TRACKING"
             stale[timestamps] = r.core.window.stale_frames
@@ -306,9 +307,8 @@ def test_the_loop_times_frames_by_the_bus_receive_timestamp_so_a_stale_tpdo_is_c
 def test_a_bus_timestamp_off_the_loops_clock_is_not_used():
     """A hardware interface's own time base (or a wall-clock step) must not make every frame
     stale: a timestamp more than 100 ms old or in the future is ignored (the read time used)."""
-    r = Run(IDEAL, 1)
+    r = Run(IDEAL, 1, rx_offset_ns=lambda: 10**12)  # timestamps 1000 s behind the loop's clock
     try:
-        r.loop._rx_offset_ns = lambda: 10**12  # timestamps 1000 s behind the loop's clock
         r.loop.run(max_cycles=300)
         assert r.core.summary()["state"] == "TRACKING" and r.core.window.stale_frames == 0
         assert r.loop.rx_timestamps_used == 0 < r.loop.rx_timestamps_ignored
