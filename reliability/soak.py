@@ -24,6 +24,7 @@ import argparse
 import dataclasses
 import gc
 import random
+import signal
 import sys
 import time
 
@@ -177,8 +178,15 @@ def main(argv: list[str] | None = None) -> int:
     def cmd_hook(frames):
         return [f if f.frame_id != core.valve_cmd_frame_id else corrupt(rng, [f])[0] for f in frames]
 
+    interrupted: list[int] = []  # SIGINT/SIGTERM (a time budget): stop, and report what was simulated
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: interrupted.append(1))
     for k in range(n_cycles):
         t_s = k * period_s
+        if interrupted:
+            print(f"soak: interrupted at t = {t_s:.3f} s; the summary covers that much", file=sys.stderr)
+            n_cycles, duration_s = k, t_s
+            break
         extra = []
         if k == next_op_k:
             command = rng.choice([OperatorCommand.ENABLE, OperatorCommand.DISABLE, OperatorCommand.RESET,
