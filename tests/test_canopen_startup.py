@@ -87,6 +87,8 @@ def test_plan_writes_the_synchronous_window_to_every_device():
         assert plan[(device, 0x1007, 0)] == CFG.sync_window_us == 800
     other = dataclasses.replace(CFG, sync_window_us=650)
     assert {w.value for w in startup_plan(other) if w.index == 0x1007} == {650}
+    # 0x1007 is optional (CiA 301): 0 leaves a device without it alone
+    assert not [w for w in startup_plan(dataclasses.replace(CFG, sync_window_us=0)) if w.index == 0x1007]
 
 
 def test_pdos_agree_with_the_dbc():
@@ -203,3 +205,16 @@ def test_emulated_device_emcy_reaches_the_daemon_and_decodes_with_the_dbc(rig):
     values = dict(zip(codec.signal_names, codec.decode(frames[0]), strict=True))
     assert values == {"EMCY_VALVE_ErrorCode": 0x5000, "EMCY_VALVE_ErrorRegister": 1, "EMCY_VALVE_Manufacturer": 0x2A}
     assert slaves["valve"].value(0x1001) == 1
+
+
+def test_a_synchronous_window_not_below_the_sync_period_is_a_one_line_error():
+    """A window as long as the period keeps nothing out of the next SYNC's window."""
+    from hydrarc.daemon.config import load_daemon_config
+    from hydrarc.profiles.canopen.edge import CanopenEdge
+
+    dcfg = load_daemon_config("config/daemon-canopen.yaml")
+    devices = dataclasses.replace(dcfg.devices.canopen, sync_window_us=1000)
+    with pytest.raises(ValueError, match=r"^devices.canopen.sync_window_us: must be below the SYNC period "
+                                         r"\(1000 us, loop.period_s\), got 1000$"):
+        CanopenEdge(dcfg, load_canopen_contract(), devices)
+    CanopenEdge(dcfg, load_canopen_contract(), dataclasses.replace(devices, sync_window_us=999))

@@ -48,9 +48,9 @@ class CanopenDevicesConfig:
     valve_control_mode: int = spec(2, ge=-128, le=127, doc="0x6043: 2 = spool position control, closed loop")
     sync_counter_overflow: int = spec(240, ge=2, le=240, doc="the daemon's SYNC counter runs 1 .. this value")
     sync_window_us: int = spec(
-        800, ge=1, le=1_000_000,
-        doc="synchronous window length 0x1007 [us]: the devices send no synchronous PDO later than this after "
-            "SYNC, and the daemon takes none received later as that SYNC's sample (stale); < the SYNC period")
+        800, ge=0, le=1_000_000,
+        doc="synchronous window length 0x1007 written to every device [us]: a device sends no synchronous PDO "
+            "later than this after SYNC (CiA 301); < the SYNC period; 0: not written (a device without 0x1007)")
     # CiA 404 clamps a process value outside its measuring range at the range's end; the TPDO has
     # no room for the AI status (0x6150), so a reading at the end is what the daemon can count
     pressure_range_min_pa: float = spec(0.0, ge=-1.0e8, le=1.0e8,

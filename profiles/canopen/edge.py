@@ -112,6 +112,10 @@ class CanopenEdge(FrameEdge):
         if not cfg.supervisor.pressure_max_pa < p_full_scale:
             raise ValueError(f"supervisor.pressure_max_pa: must be < the PRESSURE_TPDO1 full scale "
                              f"{p_full_scale:g} Pa, got {cfg.supervisor.pressure_max_pa:g}")
+        period_us = cfg.loop.period_s * 1e6
+        if not dev.sync_window_us < period_us:
+            raise ValueError(f"devices.canopen.sync_window_us: must be below the SYNC period "
+                             f"({period_us:g} us, loop.period_s), got {dev.sync_window_us}")
         self.sync_codec, self.command_codec = sync, cmd
         self.sync_frame_id, self.sync_dlc = sync.frame_id, sync.dlc
         self.command_frame_id, self.command_dlc = cmd.frame_id, cmd.dlc

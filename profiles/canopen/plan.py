@@ -6,7 +6,8 @@ the daemon's start-up (:mod:`.startup`) performs, each read back:
 * every PDO per the CiA 301 procedure: COB-ID invalid (bit 31), transmission type, mapping count
   0, the mapping entries, the mapping count, COB-ID valid;
 * the synchronous window length 0x1007 of every device (``sync_window_us``: a synchronous PDO
-  not sent within it after its SYNC is not sent at all, so none answers the next SYNC);
+  not sent within it after its SYNC is not sent at all, so none answers the next SYNC; 0: not
+  written, for a device without the object);
 * the producer heartbeat time 0x1017 of every device;
 * the valve's heartbeat consumer 0x1016:01 watching the daemon's heartbeat (its own fault
   reaction when the daemon dies), device mode 0x6042 (setpoint via bus) and control mode 0x6043
@@ -109,6 +110,7 @@ def startup_plan(cfg: CanopenDevicesConfig) -> tuple[SdoWrite, ...]:
                                 f"{cfg.valve_heartbeat_consumer_ms} ms"))
             out.append(SdoWrite(device, node_id, 0x6042, 0, cfg.valve_device_mode, "device mode"))
             out.append(SdoWrite(device, node_id, 0x6043, 0, cfg.valve_control_mode, "control mode"))
-        out.append(SdoWrite(device, node_id, 0x1007, 0, cfg.sync_window_us, "synchronous window length"))
+        if cfg.sync_window_us:  # 0: left alone (0x1007 is optional in CiA 301)
+            out.append(SdoWrite(device, node_id, 0x1007, 0, cfg.sync_window_us, "synchronous window length"))
         out.append(SdoWrite(device, node_id, 0x1017, 0, cfg.heartbeat_producer_ms, "producer heartbeat time"))
     return tuple(out)
