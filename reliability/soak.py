@@ -24,6 +24,7 @@ import argparse
 import dataclasses
 import gc
 import random
+import signal
 import sys
 import time
 
@@ -39,7 +40,8 @@ from hydrarc.harness.lockstep import LockstepRig
 RSS_GROWTH_BOUND_BYTES = 4 << 20
 OBJECT_GROWTH_BOUND = 2000
 F = FaultCode
-LIMITS = {F.POSITION_LIMIT, F.PRESSURE_LIMIT, F.NONFINITE_OUTPUT}
+# what a load or mass event may rightly end in; OVERLOAD (issue 22, session 3): a load beyond the stall force
+LIMITS = {F.POSITION_LIMIT, F.PRESSURE_LIMIT, F.NONFINITE_OUTPUT, F.OVERLOAD}
 
 
 @dataclasses.dataclass
@@ -176,8 +178,15 @@ def main(argv: list[str] | None = None) -> int:
     def cmd_hook(frames):
         return [f if f.frame_id != core.valve_cmd_frame_id else corrupt(rng, [f])[0] for f in frames]
 
+    interrupted: list[int] = []  # SIGINT/SIGTERM (a time budget): stop, and report what was simulated
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: interrupted.append(1))
     for k in range(n_cycles):
         t_s = k * period_s
+        if interrupted:
+            print(f"soak: interrupted at t = {t_s:.3f} s; the summary covers that much", file=sys.stderr)
+            n_cycles, duration_s = k, t_s
+            break
         extra = []
         if k == next_op_k:
             command = rng.choice([OperatorCommand.ENABLE, OperatorCommand.DISABLE, OperatorCommand.RESET,

@@ -7,6 +7,8 @@ python-can's in-process ``virtual`` bus, each on its own ``canopen.Network``.
 
 from __future__ import annotations
 
+import dataclasses
+
 import itertools
 
 import pytest
@@ -89,6 +91,18 @@ def test_plan_writes_the_sync_counter_overflow_first_and_the_valve_tpdos_sync_st
     every_sync = CanopenDevicesConfig(valve_status_every_n_sync=1, sync_counter_overflow=16)
     assert not [w for w in startup_plan(every_sync) if w.subindex == 6]
     assert {w.value for w in startup_plan(every_sync) if w.index == 0x1019} == {16}
+
+
+def test_plan_writes_the_synchronous_window_to_every_device():
+    """Issue 22: 0x1007 was only a config key; without it on the devices a TPDO delayed past the
+    next SYNC reaches the daemon as that SYNC's sample."""
+    plan = {(w.device, w.index, w.subindex): w.value for w in startup_plan(CFG)}
+    for device in ("valve", "encoder", "pressure"):
+        assert plan[(device, 0x1007, 0)] == CFG.sync_window_us == 800
+    other = dataclasses.replace(CFG, sync_window_us=650)
+    assert {w.value for w in startup_plan(other) if w.index == 0x1007} == {650}
+    # 0x1007 is optional (CiA 301): 0 leaves a device without it alone
+    assert not [w for w in startup_plan(dataclasses.replace(CFG, sync_window_us=0)) if w.index == 0x1007]
 
 
 def test_pdos_agree_with_the_dbc():
@@ -205,3 +219,16 @@ def test_emulated_device_emcy_reaches_the_daemon_and_decodes_with_the_dbc(rig):
     values = dict(zip(codec.signal_names, codec.decode(frames[0]), strict=True))
     assert values == {"EMCY_VALVE_ErrorCode": 0x5000, "EMCY_VALVE_ErrorRegister": 1, "EMCY_VALVE_Manufacturer": 0x2A}
     assert slaves["valve"].value(0x1001) == 1
+
+
+def test_a_synchronous_window_not_below_the_sync_period_is_a_one_line_error():
+    """A window as long as the period keeps nothing out of the next SYNC's window."""
+    from hydrarc.daemon.config import load_daemon_config
+    from hydrarc.profiles.canopen.edge import CanopenEdge
+
+    dcfg = load_daemon_config("config/daemon-canopen.yaml")
+    devices = dataclasses.replace(dcfg.devices.canopen, sync_window_us=1000)
+    with pytest.raises(ValueError, match=r"^devices.canopen.sync_window_us: must be below the SYNC period "
+                                         r"\(1000 us, loop.period_s\), got 1000$"):
+        CanopenEdge(dcfg, load_canopen_contract(), devices)
+    CanopenEdge(dcfg, load_canopen_contract(), dataclasses.replace(devices, sync_window_us=999))

@@ -4,6 +4,8 @@ a frozen pressure transducer -- each case first reproduced on the code before it
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 from lockstep_util import daemon_config, emulator_config, rig, run_until
 
@@ -27,22 +29,64 @@ def run(trajectory="sine", scenario=None, cycles=4000, profile="native", **dkw):
 
 # -- pressure over-range: a status, not a fault -------------------------------------------------
 
-def test_a_hard_move_that_cavitates_a_chamber_is_no_sensor_fault():
+@pytest.mark.parametrize("profile", ["native", "canopen"])
+def test_a_hard_move_that_cavitates_a_chamber_is_no_sensor_fault(profile):
     """The point-to-point move cavitates chamber 2 on its deceleration (the soak's finding): the
     transducer clamps at 0 Pa and flags over-range; before, its Fault bit made SENSOR_FAULT. With
-    the paper's set: the rig's set (the default) does not cavitate on this move at all (0 samples)."""
-    r, sup, s = run("point-to-point", parameter_set="r1k")
+    the paper's set: the rig's set (the default) does not cavitate on this move at all (0 samples).
+    CANopen's TPDO has no status bit: a reading at the range's end is counted (session 3; before,
+    0 counted there)."""
+    r, sup, s = run("point-to-point", parameter_set="r1k", profile=profile)
     assert sup.state == S.TRACKING and sup.fault == F.NONE
     assert s["pressure_over_range_samples"] > 0  # counted, reported
 
 
-def test_a_6kn_load_step_is_no_sensor_fault():
-    """6 kN is more than the axis can hold (A Ps = 3.5 kN): the load pushes the piston and the
-    chamber pressure rises over the 13.5 MPa limit -- a pressure limit, not a broken sensor."""
-    scenario = ScenarioConfig(forces=(ForceProfile(kind="constant", force_n=6000.0, start_s=0.3),))
-    r, sup, s = run(scenario=scenario)
-    assert sup.state == S.SAFE and sup.fault == F.PRESSURE_LIMIT
-    assert s["pressure_over_range_samples"] > 0
+@pytest.mark.parametrize("profile", ["native", "canopen"])
+def test_no_over_range_is_counted_on_the_paper_sine(profile):
+    r, sup, s = run("sine", cycles=3000, profile=profile)
+    assert sup.state == S.TRACKING and s["pressure_over_range_samples"] == 0
+
+
+@pytest.mark.parametrize("profile", ["native", "canopen"])
+@pytest.mark.parametrize("force_n", [6000.0, -6000.0, 4000.0])
+def test_a_load_beyond_the_stall_force_trips_overload_early(profile, force_n):
+    """More than the axis can hold (A Ps = 3.47 kN): the load drives the piston back, the loaded
+    chamber is compressed above the supply. Before (issue 22's first round) nothing saw it until a
+    chamber reached 13.5 MPa, PRESSURE_LIMIT 108 cycles after the step with the piston 115 mm off
+    its path (a 4 kN load: POSITION_LIMIT after 311); now OVERLOAD 50 samples at the stall force."""
+    scenario = ScenarioConfig(forces=(ForceProfile(kind="constant", force_n=force_n, start_s=0.3),))
+    r = rig(daemon_config(profile=profile), emulator_config(scenario, profile=profile))
+    sup = r.core.supervisor
+    n = run_until(r, lambda r: sup.state == S.SAFE, 1000)  # the step at cycle 300 (0.3 s)
+    assert sup.fault == F.OVERLOAD
+    assert 350 <= n <= 360                   # the pressure built, then 50 samples at the stall force
+    assert abs(r.core.error_m) < 0.04        # off the path by 33-35 mm at the trip, not 115 mm
+    assert r.core.summary()["pressure_over_range_samples"] > 0  # natively the status bit, CANopen the range's end
+
+
+@pytest.mark.parametrize("parameter_set", ["rig", "r1k"])
+@pytest.mark.parametrize("force_n", [3000.0, -3000.0, 1500.0])
+def test_a_load_the_axis_can_hold_keeps_tracking(parameter_set, force_n):
+    """3 kN (87 % of the stall force) reaches it in the step's transient only: 12 samples with the
+    rig's set, up to 43 with the paper's (r1k) -- under the check's 50."""
+    scenario = ScenarioConfig(forces=(ForceProfile(kind="constant", force_n=force_n, start_s=0.3),))
+    r, sup, s = run(scenario=scenario, cycles=2000, parameter_set=parameter_set)
+    assert sup.state == S.TRACKING, sup.fault
+    assert r.core.overload.count < 50
+
+
+def test_overload_check_counts_fresh_samples_at_the_stall_force_in_a_row():
+    from hydrarc.daemon.plausibility import OverloadCheck
+
+    ck = OverloadCheck(3, 1.0)
+    ps = 10e6
+    assert not ck.update(10e6, 0.0, ps) and not ck.update(11e6, 0.5e6, ps)   # 2 of 3
+    assert not ck.update(9e6, 0.5e6, ps)                                     # 8.5 MPa: the run ends
+    assert [ck.update(0.0, 10.2e6, ps) for _ in range(4)] == [False, False, True, True]  # either direction
+    ck.reset()
+    assert not ck.update(12e6, 0.0, ps)
+    off = OverloadCheck(0, 1.0)
+    assert not any(off.update(13e6, 0.0, ps) for _ in range(100))
 
 
 @pytest.mark.parametrize("profile", ["native", "canopen"])
@@ -124,17 +168,30 @@ def test_a_forged_native_encoder_after_the_real_one_is_rejected_by_its_counter()
 
 # -- a frozen pressure transducer -----------------------------------------------------------------
 
+@pytest.mark.parametrize("parameter_set", ["rig", "r1k"])
 @pytest.mark.parametrize("trajectory", ["sine", "fast-sine", "point-to-point", "hold"])
-def test_a_stuck_pressure_transducer_is_caught_where_the_spool_swings(trajectory):
-    """Before: not detected (harmless here: the law runs on a stale load pressure). Now: P1 and
-    P2 bit-for-bit unchanged over 20 samples while the spool swung >= 20 % of its stroke."""
+def test_a_stuck_pressure_transducer_is_caught_where_the_spool_swings(trajectory, parameter_set):
+    """Before: not detected (harmless here: the law runs on a stale load pressure). Then: P1 and
+    P2 bit-for-bit unchanged over 20 samples while the spool swung >= 20 % of its stroke, which
+    with the rig's set (the default) missed the fast sine for 12 s (its spool swings 2.6 % in 20
+    samples); now >= 2 %: caught 90-126 cycles after the transducer stuck (point-to-point r1k 20)."""
     scenario = ScenarioConfig(sensor_faults=(SensorFault(sensor="pressure", kind="stuck", start_s=0.5),))
-    # the fast sine with the paper's set: with the rig's set (the default) the spool swings less
-    # than the check's 20 % of its stroke there and a stuck transducer is not caught in 12 s (a
-    # known gap, issue 22's note); sine, point-to-point and hold are caught with the rig's set
-    paper_set = {"parameter_set": "r1k"} if trajectory == "fast-sine" else {}
-    r, sup, s = run(trajectory, scenario, cycles=4500, **paper_set)
+    r, sup, s = run(trajectory, scenario, cycles=1000, parameter_set=parameter_set)
     assert sup.state == S.SAFE and sup.fault == F.PRESSURE_FROZEN
+
+
+@pytest.mark.parametrize("parameter_set", ["rig", "r1k"])
+@pytest.mark.parametrize("trajectory", ["sine", "fast-sine", "point-to-point", "hold"])
+def test_a_quiet_healthy_transducer_never_trips_the_frozen_pressure_check(trajectory, parameter_set):
+    """The false alarm the lower swing threshold could bring: a transducer without noise (only its
+    250 Pa steps) reads the same value in a row where the pressure truly stands still -- then the
+    spool does not swing 2 % of its stroke (a rest's jitter < 0.4 %)."""
+    ecfg = emulator_config()
+    ecfg = dataclasses.replace(ecfg, sensors=dataclasses.replace(
+        ecfg.sensors, pressure=dataclasses.replace(ecfg.sensors.pressure, noise_pa=0.0)))
+    r = rig(daemon_config(trajectory=trajectory, parameter_set=parameter_set), ecfg)
+    sup = r.core.supervisor
+    assert run_until(r, lambda r: sup.state == S.SAFE, 3000) == -1, sup.fault
 
 
 @pytest.mark.parametrize("trajectory, disturbance", [("sine", False), ("sine", True), ("fast-sine", False),

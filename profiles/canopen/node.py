@@ -24,6 +24,11 @@ The object dictionary drives the devices (CiA 301 §7.2, §7.4.8):
 * **NMT states obeyed, each device on its own**: PDOs only in OPERATIONAL, SDO in
   PRE-OPERATIONAL and OPERATIONAL, nothing but NMT in STOPPED; a device sends its TPDOs whatever
   the other devices' states;
+* **synchronous window length 0x1007** (us, 0: none; re-read when written): in realtime a
+  device sends no synchronous TPDO later than that after its SYNC arrived (CiA 301: within the
+  window or not at all), checked at each send -- a node preempted between its read of the SYNC
+  and the send sends none for it; counted in ``tpdos_window_passed``; without a window the
+  node's own guard stays (3/4 of a period);
 * **SYNC with and without counter, as each device's 0x1019 says** (CiA 301 §7.2.5): 0x1019 = 0,
   a SYNC has DLC 0; 0x1019 = 2..240, DLC 1 with the counter 1..0x1019. A SYNC of the other length
   (or a counter outside that range) is no SYNC for that device, which sends EMCY 0x8240
@@ -124,6 +129,7 @@ class _Device:
         self.tpdos: list[_Tpdo] = []
         self.rpdos: list[PdoParams] = []
         self.heartbeat_ms = 0
+        self.sync_window_ns = 0  # 0x1007 [us] -> ns; 0: no window
         self.next_hb_ns: int | None = None       # on emulator time
         self.next_hb_wall_ns: int | None = None  # on the wall clock (before the first SYNC, a silent bus)
         self.pending: list[tuple[PdoParams, bytes]] = []  # synchronous RPDOs for the next SYNC
@@ -166,6 +172,7 @@ class _Device:
                     self.tpdos.append(t)
                 else:
                     self.rpdos.append(params)
+            self.sync_window_ns = slave.value(0x1007, 0) * 1000 if 0x1007 in slave.node.object_dictionary else 0
             ms = slave.value(0x1017, 0)
             if ms != self.heartbeat_ms:
                 self.heartbeat_ms = ms
@@ -239,11 +246,9 @@ class CanopenEmulatorNode:
         self.pdo_length_errors = 0
         self.syncs_superseded = 0   #: realtime: SYNCs whose TPDOs were not sent, a newer one already received
         self.syncs_read_late = 0    #: realtime: SYNCs whose TPDOs were not sent, read > 3/4 of a period after arrival
-        #: realtime: synchronous TPDOs not sent because their send came later than the synchronous
-        #: window 0x1007 (``devices.sync_window_us``) after their SYNC's receive time (CiA 301: the
-        #: device discards them) -- the node preempted between its read of the SYNC and the send
-        self.tpdos_out_of_window = 0
-        self._sync_window_ns = devices.sync_window_us * 1000
+        #: realtime: synchronous TPDOs not sent because their send came later than their device's
+        #: synchronous window 0x1007 after the SYNC's receive time (CiA 301: the device discards them)
+        self.tpdos_window_passed = 0
         self.period_ns = round(cfg.timing.period_s * 1e9)
         #: realtime on the real clock: a frame's time is its kernel receive timestamp
         self.rx_timestamps = self.realtime and clock_ns is time.monotonic_ns
@@ -456,7 +461,9 @@ class CanopenEmulatorNode:
                 slave.node.data_store.clear()
                 slave.set_state(NmtState.PRE_OPERATIONAL)
         t_ns = rig.t_ns
-        if answer and self.realtime and self._clock_ns() - now > (3 * self.period_ns) // 4:
+        served_after_ns = self._clock_ns() - now if self.realtime else 0
+        if answer and served_after_ns > (3 * self.period_ns) // 4 and not any(
+                d.sync_window_ns for d in self._dev.values()):
             # read more than 3/4 of a period after it arrived (starved): the daemon's next SYNC
             # is due, and TPDOs now -- which carry no SYNC counter -- would be taken for its
             self.syncs_read_late += 1
@@ -496,11 +503,12 @@ class CanopenEmulatorNode:
                 payload = dev.payload(p)
                 if tt == 0 and payload == t.last:
                     continue  # acyclic synchronous: only when the values changed
-                if self.realtime and self._clock_ns() - self._last_sync_wall_ns > self._sync_window_ns:
+                if (self.realtime and dev.sync_window_ns
+                        and self._clock_ns() - self._last_sync_wall_ns > dev.sync_window_ns):
                     # past the synchronous window (0x1007): a TPDO without a counter sent now would
                     # reach the daemon after its next SYNC and be taken for that one's sample (the
                     # 44 and 96 um errors of the 120-s CANopen realtime run, issue 19)
-                    self.tpdos_out_of_window += 1
+                    self.tpdos_window_passed += 1
                     continue
             elif tt >= 252 and tt < 254:
                 t.latest = dev.payload(p) if dev.sampled else t.latest
