@@ -52,7 +52,7 @@ from typing import Any, Literal
 
 from hydrarc.busconfig import BusConfig
 from hydrarc.config import ConfigError, from_mapping, load_yaml, resolve_config_file, spec
-from hydrarc.daemon.control import CONTROLLER_NAMES, ControllerParams
+from hydrarc.daemon.control import CONTROLLER_NAMES, ControllerParams, law_set_conflict
 from hydrarc.daemon.estimation import SpoolEstimatorParams, VelocityObserverParams
 from hydrarc.daemon.cycle.jog import JogParams
 from hydrarc.daemon.identification import EstimationSection, IarcParams
@@ -131,6 +131,10 @@ class ControllerSection:
     iarc: IarcParams = IarcParams()  #: law iarc: how the estimator's theta enters the ARC law
 
     def __post_init__(self) -> None:
+        why = law_set_conflict(self.law, self.params.parameter_set)
+        if why is not None:
+            raise ValueError(f"law: {self.law} and params.parameter_set: {self.params.parameter_set} "
+                             f"do not combine ({why})")
         lim = self.params.current_limit_a
         if lim > 0.32767:
             raise ValueError(f"params.current_limit_a: must be <= 0.32767 A, the range of "

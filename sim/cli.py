@@ -5,7 +5,7 @@
     hydrarc-sim --scenario sine|sine-disturbance|fast-sine|point-to-point|all
                 --controller arcd|arcs|drc|baseline|iarc|all    (all: the four but iarc)
                 [--plant paper|two-chamber] [--sensors ideal|realistic] [--duration S]
-                [--parameter-set rig|r1k|paper] [--period S] [--actuation on-sync|on-receipt]
+                [--parameter-set rig|rig-residual|r1k|paper] [--period S] [--actuation on-sync|on-receipt]
                 [--delay S] [--delay-compensation S] [--config FILE] [--json] [--plot DIR] [--estimate]
 
 ``--actuation on-sync`` (the default, the rig's scheme): each command takes effect at the next
@@ -44,7 +44,7 @@ from collections.abc import Callable, Sequence
 
 from hydrarc.cli import CommandLineError, OneLineArgumentParser
 from hydrarc.config import ConfigError, load_config
-from hydrarc.daemon.control import COMPARISON_NAMES, CONTROLLER_NAMES
+from hydrarc.daemon.control import COMPARISON_NAMES, CONTROLLER_NAMES, law_set_conflict
 
 from .runner import SCENARIOS, SimConfig, simulate, summarize
 
@@ -195,6 +195,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         _fail(f"--duration: must be a finite time of at least two periods, got {args.duration!r}")
     scenarios = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
     controllers = list(COMPARISON_NAMES) if args.controller == "all" else [args.controller]
+    for c in controllers:
+        why = law_set_conflict(c, cfg.controller.parameter_set)
+        if why is not None:
+            _fail(f"--controller {c}: does not combine with parameter set {cfg.controller.parameter_set} "
+                  f"(--parameter-set or the config's controller.parameter_set): {why}")
     if not args.json:
         print(f"{'scenario':17s} {'controller':9s} {'max|e1| m':>10s} {'rms e1 m':>10s} {'final m':>10s} "
               f"{'max|i| A':>8s} {'max|PL|':>8s}  {'theta_hat final':24s} in box")

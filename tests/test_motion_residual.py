@@ -98,3 +98,50 @@ def test_on_sync_the_disturbance_is_rejected_twice_as_well_as_by_the_baseline():
     base = summarize(simulate("sine-disturbance", "baseline", cfg))["max_abs_error_m"]
     rig = summarize(simulate("sine-disturbance", "arcd", SimConfig()))["max_abs_error_m"]
     assert res <= 0.5 * base < rig
+
+
+# ---------------------------------------------------------------- iarc with rig-residual: refused
+_IARC_RR = "iarc reloads the law's theta every step"
+
+
+def test_the_daemon_config_refuses_iarc_with_rig_residual(tmp_path):
+    """iarc loads its estimator's theta into the law every step (load_theta resets the law, hence
+    rig-residual's filter): the loader says so in one line naming both keys; rig stays allowed."""
+    from hydrarc.config import ConfigError
+    from hydrarc.daemon.config import Overrides, load_daemon_config
+
+    f = tmp_path / "d.yaml"
+    f.write_text("controller:\n  law: iarc\n  params:\n    parameter_set: rig-residual\n")
+    with pytest.raises(ConfigError) as exc:
+        load_daemon_config(f)
+    msg = str(exc.value)
+    assert "\n" not in msg
+    assert f"{f}: controller: law: iarc and params.parameter_set: rig-residual do not combine" in msg
+    assert _IARC_RR in msg
+    f.write_text("controller:\n  params:\n    parameter_set: rig-residual\n")  # arcd: fine
+    assert load_daemon_config(f).controller.params.parameter_set == "rig-residual"
+    with pytest.raises(ConfigError, match="law: iarc and params.parameter_set: rig-residual"):
+        load_daemon_config(f, Overrides(controller="iarc"))  # the command line's law too
+    f.write_text("controller:\n  law: iarc\n  params:\n    parameter_set: rig\n")
+    assert load_daemon_config(f).controller.law == "iarc"
+
+
+def test_make_controller_the_sim_and_the_sweep_refuse_iarc_with_rig_residual(capsys):
+    from hydrarc.config import ConfigError
+    from hydrarc.sim.cli import main
+    from hydrarc.sim.sweep.definition import parse_definition
+
+    with pytest.raises(ValueError, match="controller iarc and parameter_set rig-residual do not combine"):
+        make_controller("iarc", ControllerParams(parameter_set="rig-residual"))
+    assert make_controller("iarc", ControllerParams(parameter_set="rig")).name == "iarc"
+    with pytest.raises(SystemExit) as exc:
+        main(["--scenario", "sine", "--controller", "iarc", "--parameter-set", "rig-residual"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--controller iarc" in err and "rig-residual" in err and _IARC_RR in err
+    with pytest.raises(ConfigError, match="controllers: iarc and base.controller.parameter_set: rig-residual"):
+        parse_definition({"controllers": ["arcd", "iarc"],
+                          "base": {"controller": {"parameter_set": "rig-residual"}}})
+    base = {"controller": {"parameter_set": "rig-residual"}}
+    ok = parse_definition({"controllers": ["arcd", "baseline"], "base": base})
+    assert ok.controllers == ("arcd", "baseline")

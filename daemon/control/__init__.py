@@ -21,7 +21,8 @@ from typing import Literal
 
 from .arc import ArcController, ArcTelemetry, LawTerms, smooth_projection
 from .baseline import BaselineController, BaselineTelemetry
-from .params import ArcDesign, BaselineParams, ControllerParams, LawPlantConstants, resolve_design
+from .params import (ArcDesign, BaselineParams, ControllerParams, LawPlantConstants, law_set_conflict,
+                     resolve_design)
 
 __all__ = [
     "make_controller",
@@ -38,6 +39,7 @@ __all__ = [
     "LawPlantConstants",
     "ArcDesign",
     "resolve_design",
+    "law_set_conflict",
     "smooth_projection",
 ]
 
@@ -57,6 +59,10 @@ def make_controller(name: str, params: ControllerParams | None = None) -> Contro
         return BaselineController(params.baseline, params.plant, params.current_limit_a)
     if name == "iarc":  # its estimator is fed by its user: the daemon's cycle, the simulation's observe()
         from .iarc import make_iarc
+
+        why = law_set_conflict(name, params.parameter_set)
+        if why is not None:
+            raise ValueError(f"controller iarc and parameter_set {params.parameter_set} do not combine ({why})")
 
         return make_iarc(params)  # type: ignore[return-value]
     try:

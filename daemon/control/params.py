@@ -53,6 +53,7 @@ __all__ = [
     "PRINTED_C_PHI",
     "PRINTED_C_THETA3",
     "PRINTED_C_THETA4",
+    "law_set_conflict",
 ]
 
 ParameterSetName = Literal["r1k", "paper", "rig", "rig-residual"]
@@ -91,6 +92,20 @@ _G3_GUARD_CONSTANT = {"rig": True, "rig-residual": True, "r1k": False, "paper": 
 _LOOP_CAP_THETA1_FLOOR = {"rig": 1.5, "rig-residual": 1.5, "r1k": 0.0, "paper": 0.0}
 #: the sets whose ARC(d) takes theta1, theta2 from the motion equation's residual
 _MOTION_RESIDUAL = {"rig-residual"}
+
+
+def law_set_conflict(law: str, parameter_set: str) -> str | None:
+    """Why ``law`` cannot run with ``parameter_set`` (None: it can), for a one-line error.
+
+    ``iarc`` loads its estimator's theta into the ARC law before every step, which (through
+    :func:`hydrarc.daemon.control.iarc.load_theta`) resets the law -- and with it the motion
+    residual filter of ``rig-residual`` -- every step: the filter would never hold more than one
+    sample, so the combination would silently be neither design.
+    """
+    if law == "iarc" and parameter_set in _MOTION_RESIDUAL:
+        return (f"iarc reloads the law's theta every step, which resets the residual filter of "
+                f"{parameter_set}; use arcd with {parameter_set}, or iarc with rig")
+    return None
 
 
 @dataclass(frozen=True)

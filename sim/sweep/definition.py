@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from hydrarc.config import ConfigError, from_mapping, load_yaml, spec
+from hydrarc.daemon.control import law_set_conflict
 from hydrarc.daemon.identification import BaselineParams, EstimatorParams, MonitorParams
 
 from ..runner import SCENARIOS, SimConfig
@@ -354,6 +355,11 @@ def parse_definition(data: Any, path: str | Path | None = None) -> SweepDefiniti
             raise ConfigError(f"condition: expected a mapping (or null), got {data['condition']!r}")
         condition = from_mapping(ConditionSweep, data["condition"], "condition")
     _check_combinations(dict(params), base, sensors)
+    for law in controllers:
+        why = law_set_conflict(law, base.controller.parameter_set)
+        if why is not None:
+            raise ConfigError(f"controllers: {law} and base.controller.parameter_set: "
+                              f"{base.controller.parameter_set} do not combine ({why})")
     return SweepDefinition(seed=seed, samples=samples, scenarios=scenarios, controllers=controllers,
                            plant_model=plant_model, sensors=sensors, duration_s=duration, base=base,
                            parameters=params, stability=stability, condition=condition)
