@@ -131,10 +131,9 @@ class ControllerSection:
     iarc: IarcParams = IarcParams()  #: law iarc: how the estimator's theta enters the ARC law
 
     def __post_init__(self) -> None:
-        why = law_set_conflict(self.law, self.params.parameter_set)
-        if why is not None:
-            raise ValueError(f"law: {self.law} and params.parameter_set: {self.params.parameter_set} "
-                             f"do not combine ({why})")
+        conflict = law_set_conflict(self.law, self.params)
+        if conflict is not None:
+            raise ValueError(f"law: {self.law} and params.{conflict[0]} do not combine ({conflict[1]})")
         lim = self.params.current_limit_a
         if lim > 0.32767:
             raise ValueError(f"params.current_limit_a: must be <= 0.32767 A, the range of "

@@ -196,10 +196,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     scenarios = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
     controllers = list(COMPARISON_NAMES) if args.controller == "all" else [args.controller]
     for c in controllers:
-        why = law_set_conflict(c, cfg.controller.parameter_set)
-        if why is not None:
-            _fail(f"--controller {c}: does not combine with parameter set {cfg.controller.parameter_set} "
-                  f"(--parameter-set or the config's controller.parameter_set): {why}")
+        conflict = law_set_conflict(c, cfg.controller)
+        if conflict is not None:
+            _fail(f"--controller {c}: does not combine with controller.{conflict[0]} (--parameter-set or the "
+                  f"config): {conflict[1]}")
     if not args.json:
         print(f"{'scenario':17s} {'controller':9s} {'max|e1| m':>10s} {'rms e1 m':>10s} {'final m':>10s} "
               f"{'max|i| A':>8s} {'max|PL|':>8s}  {'theta_hat final':24s} in box")

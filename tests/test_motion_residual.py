@@ -131,7 +131,7 @@ def test_make_controller_the_sim_and_the_sweep_refuse_iarc_with_rig_residual(cap
     from hydrarc.sim.cli import main
     from hydrarc.sim.sweep.definition import parse_definition
 
-    with pytest.raises(ValueError, match="controller iarc and parameter_set rig-residual do not combine"):
+    with pytest.raises(ValueError, match="controller iarc and parameter_set: rig-residual do not combine"):
         make_controller("iarc", ControllerParams(parameter_set="rig-residual"))
     assert make_controller("iarc", ControllerParams(parameter_set="rig")).name == "iarc"
     with pytest.raises(SystemExit) as exc:

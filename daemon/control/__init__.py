@@ -60,9 +60,9 @@ def make_controller(name: str, params: ControllerParams | None = None) -> Contro
     if name == "iarc":  # its estimator is fed by its user: the daemon's cycle, the simulation's observe()
         from .iarc import make_iarc
 
-        why = law_set_conflict(name, params.parameter_set)
-        if why is not None:
-            raise ValueError(f"controller iarc and parameter_set {params.parameter_set} do not combine ({why})")
+        conflict = law_set_conflict(name, params)
+        if conflict is not None:
+            raise ValueError(f"controller iarc and {conflict[0]} do not combine ({conflict[1]})")
 
         return make_iarc(params)  # type: ignore[return-value]
     try:

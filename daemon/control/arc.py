@@ -248,9 +248,11 @@ class ArcController:
         mid = tuple(0.5 * (lo + hi) for lo, hi in zip(design.theta_min, design.theta_max, strict=True))
         self._theta_predict = {"estimate": None, "nominal": design.theta_true, "midpoint": mid}[design.predictor_theta]
         #: rig-residual (ARC(d) only): theta2 from the motion equation's one-step residual
+        arcd = adaptation == "discontinuous"
+        self._start_id_s = design.start_identification_s if arcd else 0.0
         self._residual = (MotionResidualEstimator((design.theta_min[0], design.theta_min[1]),
                                                   (design.theta_max[0], design.theta_max[1]))
-                          if design.motion_residual and adaptation == "discontinuous" else None)
+                          if arcd and (design.motion_residual or self._start_id_s > 0.0) else None)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -272,6 +274,9 @@ class ArcController:
         self._delta2 = 0.0  # rig-residual: the gradient's offset on the residual's theta2
         if self._residual is not None:
             self._residual.reset(self._th[0], self._th[1])
+        # the start-up window follows a start from theta_hat0 only: an estimate given (kept across
+        # a re-enable, or loaded by iarc) is not re-identified
+        self._since_reset_s = 0.0 if theta_hat0 is None else math.inf
 
 
     @property
@@ -406,8 +411,13 @@ class ArcController:
             return math.nan
         th = self._th
         residual = self._residual
-        if residual is not None:
+        starting = self._since_reset_s < self._start_id_s
+        if starting:  # the start-up window: theta1, theta2 from the residual filter
+            th2_before = self._load_start_identification(velocity_mps, x3, period_s)
+        elif residual is not None and self.design.motion_residual:
             th2_before = self._load_residual(velocity_mps, x3, period_s)
+        else:
+            residual = None
         if h == 0.0:
             terms = self.evaluate(position_m, velocity_mps, x3, x4, th, ref)
         else:  # compute the current for the instant it reaches the valve
@@ -429,13 +439,15 @@ class ArcController:
             lo, hi = d.theta_min, d.theta_max
             rate = d.theta_rate_max  # rate-limited projection: |theta_hat'| <= rate (math.inf: none)
             if mode == "discontinuous":
-                for i in range(3):  # eq. (9) in discrete time: clip after every update
+                # eq. (9) in discrete time, clipped after every update; in the start-up window theta1
+                # and theta2 are the residual filter's, theta3 the gradient's
+                for i in ((2,) if starting else (0, 1, 2)):
                     step = period_s * g[i] * tau[i]
                     lim = period_s * rate[i]
                     step = lim if step > lim else (-lim if step < -lim else step)
                     v = th[i] + step
                     th[i] = lo[i] if v < lo[i] else (hi[i] if v > hi[i] else v)
-                if residual is not None:  # the gradient's move of theta2 accumulates in the offset
+                if residual is not None and not starting:  # the gradient's move of theta2: the offset
                     span = hi[1] - lo[1]
                     o = self._delta2 + th[1] - th2_before
                     self._delta2 = span if o > span else (-span if o < -span else o)
@@ -450,7 +462,29 @@ class ArcController:
         lim = d.current_limit_a
         u_sat = lim if u_a > lim else (-lim if u_a < -lim else u_a)
         self._u_sat = u_sat
+        self._since_reset_s += period_s
         return u_sat
+
+    def _load_start_identification(self, velocity_mps: float, x3: float, period_s: float) -> float:
+        """The start-up window (``start_identification_s`` after a reset to theta_hat0, ARC(d)):
+        load theta1 and theta2 from the motion residual filter, the gradient's offset on theta2 at 0.
+
+        The paper's theta_hat(0) is 25 % off in the mass and 0.5 m/s^2 in the disturbance; the
+        gradient adaptation moves it at the rate the sampled loop's margin allows, while the
+        one-step residual identifies it within a few samples of motion (closing no loop through
+        the valve). theta3 stays the gradient's (from the pressure equation's residual it follows
+        every flow-equation mismatch -- supply, leakage -- to its bound: docs/robustness.md). The
+        gains and caps are unchanged; after the window the gradient adaptation (with
+        rig-residual's offset on the filter's theta2) continues from the loaded values. Returns
+        the loaded theta2."""
+        d = self.design
+        est = self._residual
+        ffc = d.fc_bar * math.tanh(velocity_mps / d.vc) if d.fc_bar != 0.0 else 0.0
+        est.update(velocity_mps, x3 - d.b_bar * velocity_mps - ffc, period_s)  # type: ignore[union-attr]
+        th = self._th
+        th[0], th[1] = est.theta1, est.theta2  # type: ignore[union-attr]
+        self._delta2 = 0.0
+        return th[1]
 
     def _load_residual(self, velocity_mps: float, x3: float, period_s: float) -> float:
         """rig-residual: update the motion-residual estimator on this sample and load its theta2,

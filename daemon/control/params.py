@@ -94,17 +94,26 @@ _LOOP_CAP_THETA1_FLOOR = {"rig": 1.5, "rig-residual": 1.5, "r1k": 0.0, "paper": 
 _MOTION_RESIDUAL = {"rig-residual"}
 
 
-def law_set_conflict(law: str, parameter_set: str) -> str | None:
-    """Why ``law`` cannot run with ``parameter_set`` (None: it can), for a one-line error.
+def law_set_conflict(law: str, params: ControllerParams) -> tuple[str, str] | None:
+    """Why ``law`` cannot run with ``params`` (None: it can): ``("key: value", reason)`` naming
+    the ``controller.params`` key, for a one-line error.
 
     ``iarc`` loads its estimator's theta into the ARC law before every step, which (through
     :func:`hydrarc.daemon.control.iarc.load_theta`) resets the law -- and with it the motion
     residual filter of ``rig-residual`` -- every step: the filter would never hold more than one
-    sample, so the combination would silently be neither design.
+    sample, so the combination would silently be neither design. Likewise the start-up window
+    of ``start_identification_s`` (it follows a start from theta_hat0, which iarc never makes).
     """
-    if law == "iarc" and parameter_set in _MOTION_RESIDUAL:
-        return (f"iarc reloads the law's theta every step, which resets the residual filter of "
-                f"{parameter_set}; use arcd with {parameter_set}, or iarc with rig")
+    if law != "iarc":
+        return None
+    if params.parameter_set in _MOTION_RESIDUAL:
+        return (f"parameter_set: {params.parameter_set}",
+                f"iarc reloads the law's theta every step, which resets the residual filter of "
+                f"{params.parameter_set}; use arcd with {params.parameter_set}, or iarc with rig")
+    if params.start_identification_s > 0.0:
+        return (f"start_identification_s: {params.start_identification_s:g}",
+                "iarc reloads the law's theta every step, so the start-up window would never act; "
+                "use arcd with it, or iarc without it")
     return None
 
 
@@ -188,6 +197,13 @@ class ControllerParams:
     theta_rate_max: tuple[float, float, float] | None = spec(
         None, gt=0.0, doc="largest rate of theta_hat [1/s, m/s^3, 1/s] (rate-limited projection; None: from "
                           "the set, none in r1k and paper)")
+
+    start_identification_s: float = spec(
+        0.0, ge=0.0, le=10.0,
+        doc="ARC(d): for this long after a reset to theta_hat0, theta1 and theta2 are the motion "
+            "equation's residual filter's (hydrarc.daemon.control.residual), then the gradient adaptation "
+            "continues from there (the start-up transient; docs/robustness.md, 'Issue 17, session 4') "
+            "[s] (0: off)")
 
     kp_per_s: float | None = spec(None, gt=0.0, doc="kp of z2 = e1' + kp e1 [1/s] (None: from the set)")
     k2_per_s: float = spec(220.0, gt=0.0)
@@ -305,6 +321,7 @@ class ArcDesign:
     g3_guard_constant: bool = False  # the guarded g3 is constant (d g3/dx3 = 0 where the guard holds)
     loop_cap_theta1_floor: float = 0.0  # the theta_hat1 K2 cap is taken at max(theta_hat1, this)
     motion_residual: bool = False  # ARC(d): theta2 from the motion equation's residual (rig-residual)
+    start_identification_s: float = 0.0  # ARC(d): theta from the residual filters this long after a reset
 
     @property
     def theorem1_condition(self) -> tuple[float, float, float]:
@@ -378,4 +395,5 @@ def resolve_design(params: ControllerParams) -> ArcDesign:
         g3_guard_constant=_G3_GUARD_CONSTANT[params.parameter_set],
         loop_cap_theta1_floor=_LOOP_CAP_THETA1_FLOOR[params.parameter_set],
         motion_residual=params.parameter_set in _MOTION_RESIDUAL,
+        start_identification_s=params.start_identification_s,
     )

@@ -356,10 +356,9 @@ def parse_definition(data: Any, path: str | Path | None = None) -> SweepDefiniti
         condition = from_mapping(ConditionSweep, data["condition"], "condition")
     _check_combinations(dict(params), base, sensors)
     for law in controllers:
-        why = law_set_conflict(law, base.controller.parameter_set)
-        if why is not None:
-            raise ConfigError(f"controllers: {law} and base.controller.parameter_set: "
-                              f"{base.controller.parameter_set} do not combine ({why})")
+        conflict = law_set_conflict(law, base.controller)
+        if conflict is not None:
+            raise ConfigError(f"controllers: {law} and base.controller.{conflict[0]} do not combine ({conflict[1]})")
     return SweepDefinition(seed=seed, samples=samples, scenarios=scenarios, controllers=controllers,
                            plant_model=plant_model, sensors=sensors, duration_s=duration, base=base,
                            parameters=params, stability=stability, condition=condition)
