@@ -60,6 +60,11 @@ controller:
     # time, 80-95 us at 1 Mbit/s, + the driver's input latency; ~0.5 ms on a 1 Mbit/s bus), and
     # know that a delay that varies from cycle to cycle cannot be compensated (docs/daemon.md).
     delay_compensation_s: 0.0
+    # ARC(d), opt-in (0: off): for this long after each start from theta_hat0, theta1 and theta2
+    # come from the motion equation's one-step residual filter instead of theta_hat0's guess (with
+    # rig-residual, 0.03: the fast sine's start 0.61x, under the 196 N force 1.17x; not the default:
+    # docs/robustness.md "Issue 17, session 4"). Not with law iarc.
+    start_identification_s: 0.0
 
 trajectory:
   name: sine                    # sine | fast-sine | point-to-point | hold; --trajectory overrides
