@@ -318,3 +318,53 @@ def test_estimates_figure_shades_invalid_and_warning_spans_and_draws_the_truth(c
     assert any(a == 0.35 and c[0] > 0.5 for a, _, c in spans)
     assert not axes[0].patches[1:] or all(p.get_facecolor()[0] < 0.9 for p in axes[0].patches)
     assert main([str(run_log), "-o", str(tmp_path / "f"), "--truth", str(tmp_path / "missing.yaml")]) == 2
+
+
+def test_estimates_figure_draws_the_baseline_and_its_warning_bands(contract, run_log, tmp_path, capsys):
+    """The baseline is not on the bus: ``--baseline`` reads the daemon's baseline.json or its summary JSON."""
+    import json
+
+    from hydrarc.tools.plot_log import baseline_bands, load_baseline
+
+    stored = tmp_path / "baseline.json"
+    stored.write_text(json.dumps({"bulk_modulus_pa": 1.5e9, "leakage_m5_per_n_s": 2e-14, "mass_kg": 100.0,
+                                  "friction_n": None}))
+    summary = tmp_path / "summary.json"
+    summary.write_text(json.dumps({"state": "READY", "baseline": {
+        "bulk_modulus_pa": 1.5e9, "leakage_m5_per_n_s": 2e-14, "mass_kg": 100.0, "friction_n": None,
+        "learning": False, "valid_time_s": None, "needed_s": 15.0}}))
+    baseline = load_baseline(stored)
+    assert load_baseline(summary) == baseline
+    bands = baseline_bands(baseline)
+    # the default bands on each warning's side: AIR_IN_OIL down 20 %, LEAKAGE up 100 % (>= 3e-14),
+    # LOAD_CHANGED either way 15 %; the friction force not learnt: no band
+    assert bands["TELEM_ESTIMATES_A_BulkModulus"] == pytest.approx((1.5e9, 1.2e9, None))
+    assert bands["TELEM_ESTIMATES_A_Leakage"][1:] == (None, pytest.approx(5e-14))
+    assert bands["TELEM_ESTIMATES_A_Mass"] == pytest.approx((100.0, 85.0, 115.0))
+    assert "TELEM_ESTIMATES_B_Friction" not in bands
+    axes = make_figures(read_candump_log(run_log, contract), contract, baseline=baseline)["estimates"].axes
+    mass_lines = {round(float(ln.get_ydata()[0]), 6) for ln in axes[0].lines if ln.get_color() == "C2"}
+    assert mass_lines == {100.0, 85.0, 115.0}
+    bulk_lines = {round(float(ln.get_ydata()[0]), 6) for ln in axes[1].lines if ln.get_color() == "C2"}
+    assert bulk_lines == {1.5, 1.2}                         # GPa: the baseline and the one threshold below
+    assert not [ln for ln in axes[3].lines if ln.get_color() == "C2"]
+    assert main([str(run_log), "-o", str(tmp_path / "f"), "--baseline", str(summary)]) == 0
+    assert (tmp_path / "f" / "estimates.png").stat().st_size > 10_000
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("content, words", [
+    (None, "file not found"),
+    ("{", "cannot be read as JSON"),
+    ('{"mass_kg": "heavy"}', "baseline.mass_kg: expected a finite number or null"),
+    ('{"state": "READY", "baseline": null}', "'baseline' entry is empty"),
+    ('{"masss_kg": 1.0}', "unknown key 'masss_kg'"),
+])
+def test_hydrarc_plot_bad_baseline_file_is_one_line_exit_2(run_log, tmp_path, capsys, content, words):
+    path = tmp_path / "baseline.json"
+    if content is not None:
+        path.write_text(content)
+    assert main([str(run_log), "-o", str(tmp_path / "out"), "--baseline", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("hydrarc-plot: --baseline: ") and words in err
+    assert not (tmp_path / "out").exists()

@@ -15,7 +15,13 @@ the DLC/CRC/range check are counted and left out) and draws what the paper's fig
                         bulk modulus [GPa], internal leakage [m^5/(N s)], friction force at the
                         reference speed [N]; spans where an estimate is not valid shaded grey,
                         active condition warnings red; ``--truth EMULATOR.yaml`` adds the
-                        emulator's true values, its scenario's ``parameter_changes`` as steps
+                        emulator's true values, its scenario's ``parameter_changes`` as steps;
+                        ``--baseline FILE`` the commissioning baseline (green line) and its
+                        warning band (the default ``estimation.condition`` bands: shaded green
+                        from the baseline to each threshold on the warning's side, the
+                        thresholds dashed). FILE: the daemon's ``baseline.json`` (its
+                        StateDirectory, ``hydrarcctl baseline save``) or its summary JSON
+                        (``--summary-json``: the ``baseline`` entry); neither is on the bus
 ``overview.png``        all of the above and the daemon state (TELEM_STATUS_State) on one page
 
 A figure whose signals are not in the log is skipped (said on stdout). Time is seconds from the
@@ -34,7 +40,8 @@ import numpy as np
 from hydrarc.cli import CommandLineError, OneLineArgumentParser
 from hydrarc.tools.candump_log import CandumpLog, LogError, read_candump_log
 
-__all__ = ["main", "make_figures", "save_figures", "THETA_MIN", "THETA_MAX", "THETA_TRUE"]
+__all__ = ["main", "make_figures", "save_figures", "load_baseline", "BaselineFileError", "baseline_bands", "THETA_MIN", "THETA_MAX",
+           "THETA_TRUE"]
 
 #: Assumption 1, eq. (8): the bounds of the projection, and the nominal true θ (no disturbance).
 THETA_MIN = (1.0, -1.0, 0.442)
@@ -49,6 +56,9 @@ ESTIMATE_PANELS = (
     ("TELEM_ESTIMATES_A_Leakage", "TELEM_ESTIMATES_A_LeakageValid", 2, 1e14, "leakage [1e-14 m^5/(N s)]"),
     ("TELEM_ESTIMATES_B_Friction", "TELEM_ESTIMATES_A_FrictionValid", 8, 1.0, "friction [N]"),
 )
+#: per panel: (the baseline's key, the MonitorParams rule, its direction: -1 down, +1 up, 0 either)
+ESTIMATE_BANDS = (("mass_kg", "load_changed", 0), ("bulk_modulus_pa", "air_in_oil", -1),
+                  ("leakage_m5_per_n_s", "leakage", 1), ("friction_n", "friction", 1))
 #: the friction force's reference speed (estimation.condition.friction_reference_mps default) [m/s]
 FRICTION_REFERENCE_MPS = 0.05
 
@@ -163,6 +173,55 @@ def true_parameters(emulator_cfg, t_end_s: float, speed_mps: float = FRICTION_RE
     return out
 
 
+class BaselineFileError(ValueError):
+    """A ``--baseline`` file that is not a baseline (one line)."""
+
+
+def load_baseline(path: str | Path):
+    """The commissioning baseline (:class:`~hydrarc.daemon.identification.Baseline`) in ``path``:
+    a ``baseline.json`` of the daemon's StateDirectory, or its summary JSON (its ``baseline``
+    entry, whose bookkeeping keys -- ``learning``, ``valid_time_s``, ``needed_s`` -- are left out).
+    :class:`BaselineFileError` with a one-line reason for anything else."""
+    import json
+
+    from hydrarc.daemon.identification import Baseline
+    from hydrarc.daemon.identification.monitor import MONITORED
+
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise BaselineFileError(f"--baseline: {path}: file not found") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise BaselineFileError(f"--baseline: {path}: cannot be read as JSON: {exc}".splitlines()[0]) from None
+    if isinstance(data, dict) and isinstance(data.get("baseline"), dict):  # a summary JSON
+        data = {k: v for k, v in data["baseline"].items() if k in MONITORED}
+    elif isinstance(data, dict) and "baseline" in data:
+        raise BaselineFileError(f"--baseline: {path}: its 'baseline' entry is empty (the daemon had no estimator)")
+    try:
+        return Baseline.from_dict(data)
+    except ValueError as exc:
+        raise BaselineFileError(f"--baseline: {path}: {exc}") from None
+
+
+def baseline_bands(baseline, monitor=None) -> dict:
+    """``{signal: (baseline, low threshold or None, high threshold or None)}`` in SI for the
+    panels of :data:`ESTIMATE_PANELS` whose baseline was learnt: the condition monitor's band
+    (``max(band_rel |b|, band_abs)``, :class:`~hydrarc.daemon.identification.MonitorParams`,
+    default: the daemon's defaults) on the side of each warning."""
+    from hydrarc.daemon.identification import ConditionMonitor, MonitorParams
+
+    mp = monitor if monitor is not None else MonitorParams()
+    values = baseline.as_dict()
+    out = {}
+    for (signal, *_), (key, rule_name, direction) in zip(ESTIMATE_PANELS, ESTIMATE_BANDS, strict=True):
+        b = values[key]
+        if b is None:
+            continue
+        band = ConditionMonitor.band(getattr(mp, rule_name), b)
+        out[signal] = (b, b - band if direction <= 0 else None, b + band if direction >= 0 else None)
+    return out
+
+
 def _spans(t: np.ndarray, on: np.ndarray):
     """``(start, end)`` of each run of ``on`` over the sample times ``t``."""
     edges = np.flatnonzero(np.diff(np.concatenate(([0], on.astype(np.int8), [0]))))
@@ -170,7 +229,7 @@ def _spans(t: np.ndarray, on: np.ndarray):
         yield t[a], t[b] if b < len(t) else t[-1]
 
 
-def _draw_estimates(axes, s: _Series, truth: dict | None) -> None:
+def _draw_estimates(axes, s: _Series, truth: dict | None, bands: dict | None = None) -> None:
     warn = s.get("TELEM_ESTIMATES_B_Warnings") if s.has("TELEM_ESTIMATES_B_Warnings") else None
     for ax, (signal, valid_signal, bit, scale, label) in zip(axes, ESTIMATE_PANELS, strict=True):
         t, v = s.get(signal, scale)
@@ -185,9 +244,17 @@ def _draw_estimates(axes, s: _Series, truth: dict | None) -> None:
         if truth is not None and signal in truth:
             tt, vt = truth[signal]
             ax.step(tt, np.asarray(vt) * scale, where="post", lw=0.9, ls="--", color="0.3", label="truth (emulator)")
+        if bands is not None and signal in bands:
+            b, lo, hi = bands[signal]
+            ax.axhline(b * scale, lw=0.9, color="C2", label="baseline")
+            for edge in (lo, hi):
+                if edge is not None:
+                    ax.axhspan(min(b, edge) * scale, max(b, edge) * scale, color="C2", alpha=0.12, lw=0, zorder=0)
+                    ax.axhline(edge * scale, lw=0.8, ls=":", color="C2")
         ax.set_ylabel(label)
-    axes[0].legend(loc="upper right", fontsize="small", ncol=2,
-                   title="grey: not valid; red: warning", title_fontsize="x-small")
+    axes[0].legend(loc="upper right", fontsize="small", ncol=3,
+                   title="grey: not valid; red: warning" + ("; green: warning band" if bands else ""),
+                   title_fontsize="x-small")
 
 
 def _draw_state(ax, s: _Series, state_names: dict[int, str]) -> None:
@@ -199,14 +266,16 @@ def _draw_state(ax, s: _Series, state_names: dict[int, str]) -> None:
     ax.set_ylabel("daemon state")
 
 
-def make_figures(log: CandumpLog, contract=None, truth_config=None) -> dict:
+def make_figures(log: CandumpLog, contract=None, truth_config=None, baseline=None) -> dict:
     """The figures (matplotlib ``Figure``, Agg canvas, no pyplot state) for the signals in ``log``.
 
     Keys are from :data:`FIGURE_NAMES`; a figure whose signals are absent is left out. A log of
     the CANopen profile (``profiles/canopen/canopen-rig.dbc``) gives the same figures from its PDOs;
     ``current`` then shows the valve's command as it is on that bus, the spool position setpoint
     and actual value in % of the rated stroke. ``truth_config``: the emulator's configuration of
-    the run (``EmulatorConfig``): its true parameters in the ``estimates`` figure.
+    the run (``EmulatorConfig``): its true parameters in the ``estimates`` figure. ``baseline``:
+    the commissioning :class:`~hydrarc.daemon.identification.Baseline` (:func:`load_baseline`):
+    drawn with its warning bands (:func:`baseline_bands`).
     """
     from matplotlib.figure import Figure
 
@@ -231,7 +300,8 @@ def make_figures(log: CandumpLog, contract=None, truth_config=None) -> dict:
     if s.has(*(p[0] for p in ESTIMATE_PANELS)):
         t_end = max(float(s.get(p[0])[0][-1]) for p in ESTIMATE_PANELS)
         truth = true_parameters(truth_config, t_end) if truth_config is not None else None
-        panels.append(("estimates", 4, lambda axes: _draw_estimates(axes, s, truth)))
+        bands = baseline_bands(baseline) if baseline is not None else None
+        panels.append(("estimates", 4, lambda axes: _draw_estimates(axes, s, truth, bands)))
     figures = {}
     for name, rows, draw in panels:
         fig = Figure(figsize=(8, 2.2 + 1.6 * rows), layout="constrained")
@@ -285,6 +355,9 @@ def _parser() -> OneLineArgumentParser:
     p.add_argument("--dpi", type=int, default=120, help="PNG resolution (default 120)")
     p.add_argument("--truth", default=None, metavar="EMULATOR.yaml",
                    help="the emulator's config of the run: its true plant parameters in estimates.png")
+    p.add_argument("--baseline", default=None, metavar="FILE",
+                   help="the commissioning baseline in estimates.png, with the default warning bands: the daemon's "
+                        "baseline.json (StateDirectory) or its summary JSON (--summary-json)")
     return p
 
 
@@ -312,10 +385,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             from hydrarc.emulator.config import load_emulator_config
 
             truth_config = load_emulator_config(args.truth)
-    except (LogError, ContractError, ConfigError) as exc:
+        baseline = load_baseline(args.baseline) if args.baseline is not None else None
+    except (LogError, ContractError, ConfigError, BaselineFileError) as exc:
         print(f"hydrarc-plot: {exc}", file=sys.stderr)
         return 2
-    figures = make_figures(log, contract, truth_config)
+    figures = make_figures(log, contract, truth_config, baseline)
     accepted = sum(log.accepted.values())
     if not figures:
         why = (f"{accepted} hydrarc frames, none of them telemetry, valve or sensor frames" if accepted
