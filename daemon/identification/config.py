@@ -96,8 +96,11 @@ class EstimatorParams:
     #: the estimator's own spool model (``spool_source: model``): the valve lag on the applied
     #: current, corrected by the spool feedback with a *low* gain -- a smooth path matters more
     #: here than following each noisy feedback sample (the control loop's SpoolEstimator: gain
-    #: 0.76, here 0.38 x 1/50 of its null drift)
-    spool: SpoolEstimatorParams = SpoolEstimatorParams(model_noise_m=2e-10, null_drift_a=2e-9)
+    #: 0.76, here 5.6e-5 on the spool and 1.7e-3 A/m on the null offset: 1/1000 and 1/10 000 of
+    #: its model noise and null drift). The null drift is the one that matters: on the 0.25 Hz
+    #: sine its corrections (2e-9 A per period, gain 1.9e-2 A/m) were the larger of the bulk
+    #: modulus's two error sources (RMS error 9.0 % -> 5.9 % with 2e-10; 0.0 % with ideal pressures)
+    spool: SpoolEstimatorParams = SpoolEstimatorParams(model_noise_m=2e-10, null_drift_a=2e-10)
     period_s: float = spec(1e-3, gt=0.0, doc="nominal sample period: sets the forgetting per update [s]")
     filter_bandwidth_rad_s: float = spec(
         40.0, gt=0.0, doc="motion: omega_f of the regressor filter H(s) = omega_f^2/(s + omega_f)^2 [rad/s]")
