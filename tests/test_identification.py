@@ -205,15 +205,17 @@ def test_at_rest_nothing_is_valid_for_long():
     assert not est.valid[0] and not est.valid[4]  # never excited: mass and bulk modulus stay invalid
 
 
-def test_a_saturated_valve_holds_the_pressure_equations_off():
+def test_a_saturated_valve_holds_both_equations_off():
     """Currents at the valve's limit (a full-scale limit cycle of a law out of its regime): no
-    pressure update; the motion equation keeps learning."""
+    pressure update and, since session 4, no motion update either (the load pressure alternating
+    at half the sampling rate is beyond the motion filters: friction 20-30 N off in the sweep's
+    lock-ups); below the limit both learn."""
     held = AxisEstimator(EstimatorParams(saturated_current_a=0.01))  # the drive's currents reach ~0.04 A
     _drive(TwoChamberPlant(), held, 3.0)
-    assert held._pressure.updates < 60 and held._motion.updates > 400 and not held.valid[4]
+    assert held._pressure.updates < 60 and held._motion.updates < 60 and not held.valid[4]
     free = AxisEstimator(EstimatorParams())
     _drive(TwoChamberPlant(), free, 3.0)
-    assert free._pressure.updates > 400 and free.valid[4]
+    assert free._pressure.updates > 400 and free._motion.updates > 400 and free.valid[4] and free.valid[0]
 
 
 def test_bad_samples_are_skipped_and_gaps_restart_the_filters():

@@ -128,7 +128,7 @@ class EstimatorParams:
     max_gap_s: float = spec(0.02, gt=0.0, doc="a longer gap between samples restarts the filters [s]")
     saturated_current_a: float = spec(
         0.099, ge=0.0, doc="a valve current at or beyond this (the rated 0.1 A: the loop out of its regime, "
-                           "chattering at full scale) holds the pressure equations off [A] (0: never)")
+                           "chattering at full scale) holds the pressure and motion equations off [A] (0: never)")
     valid_std: tuple[float, float, float, float, float, float, float] = spec(
         (2.0, 20.0, 8.0, 20.0, 0.025, 8e-15, 1e-8), gt=0.0,
         doc="an estimate is valid while its standard error is below this, PARAMETER_NAMES order "

@@ -342,11 +342,16 @@ class AxisEstimator:
             lp1[i] = y1
             lp2[i] = al * lp2[i] + bl * y1
         self.samples += 1
-        if p1_pa < self._min_p or p2_pa < self._min_p or p1_pa > self._max_ratio * supply_pa \
-                or p2_pa > self._max_ratio * supply_pa or (self._i_sat and abs(current_a) >= self._i_sat):
-            # cavitation / relief: outside the model; a saturated valve: the loop out of its regime
-            # (a full-scale limit cycle at the sampling rate bends the pressures within each
-            # interval beyond what the increments' interpolation assumes: +20 % on the leakage)
+        if self._i_sat and abs(current_a) >= self._i_sat:
+            # a saturated valve: the loop out of its regime, a full-scale limit cycle at the
+            # sampling rate. It bends the pressures within each interval beyond what the
+            # increments' interpolation assumes (+20 % on the leakage), and the motion equation's
+            # Tustin filters of a load pressure alternating at half the sampling rate (friction
+            # 20-42 N, mass 4-10 % off in the sweep's current lock-ups): both equations wait
+            self._wait = self._wait_p = self._settle
+        elif p1_pa < self._min_p or p2_pa < self._min_p or p1_pa > self._max_ratio * supply_pa \
+                or p2_pa > self._max_ratio * supply_pa:
+            # cavitation / relief: outside the pressure equations' model
             self._wait_p = self._settle
         k = self._k
         self._k = k + 1
