@@ -40,8 +40,8 @@ import numpy as np
 from hydrarc.cli import CommandLineError, OneLineArgumentParser
 from hydrarc.tools.candump_log import CandumpLog, LogError, read_candump_log
 
-__all__ = ["main", "make_figures", "save_figures", "load_baseline", "BaselineFileError", "baseline_bands", "THETA_MIN", "THETA_MAX",
-           "THETA_TRUE"]
+__all__ = ["main", "make_figures", "save_figures", "load_baseline", "BaselineFileError", "baseline_bands",
+           "THETA_MIN", "THETA_MAX", "THETA_TRUE"]
 
 #: Assumption 1, eq. (8): the bounds of the projection, and the nominal true θ (no disturbance).
 THETA_MIN = (1.0, -1.0, 0.442)
