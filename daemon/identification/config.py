@@ -96,8 +96,11 @@ class EstimatorParams:
     #: the estimator's own spool model (``spool_source: model``): the valve lag on the applied
     #: current, corrected by the spool feedback with a *low* gain -- a smooth path matters more
     #: here than following each noisy feedback sample (the control loop's SpoolEstimator: gain
-    #: 0.76, here 0.38 x 1/50 of its null drift)
-    spool: SpoolEstimatorParams = SpoolEstimatorParams(model_noise_m=2e-10, null_drift_a=2e-9)
+    #: 0.76, here 5.6e-5 on the spool and 1.7e-3 A/m on the null offset: 1/1000 and 1/10 000 of
+    #: its model noise and null drift). The null drift is the one that matters: on the 0.25 Hz
+    #: sine its corrections (2e-9 A per period, gain 1.9e-2 A/m) were the larger of the bulk
+    #: modulus's two error sources (RMS error 9.0 % -> 5.9 % with 2e-10; 0.0 % with ideal pressures)
+    spool: SpoolEstimatorParams = SpoolEstimatorParams(model_noise_m=2e-10, null_drift_a=2e-10)
     period_s: float = spec(1e-3, gt=0.0, doc="nominal sample period: sets the forgetting per update [s]")
     filter_bandwidth_rad_s: float = spec(
         40.0, gt=0.0, doc="motion: omega_f of the regressor filter H(s) = omega_f^2/(s + omega_f)^2 [rad/s]")
@@ -125,7 +128,7 @@ class EstimatorParams:
     max_gap_s: float = spec(0.02, gt=0.0, doc="a longer gap between samples restarts the filters [s]")
     saturated_current_a: float = spec(
         0.099, ge=0.0, doc="a valve current at or beyond this (the rated 0.1 A: the loop out of its regime, "
-                           "chattering at full scale) holds the pressure equations off [A] (0: never)")
+                           "chattering at full scale) holds the pressure and motion equations off [A] (0: never)")
     valid_std: tuple[float, float, float, float, float, float, float] = spec(
         (2.0, 20.0, 8.0, 20.0, 0.025, 8e-15, 1e-8), gt=0.0,
         doc="an estimate is valid while its standard error is below this, PARAMETER_NAMES order "
