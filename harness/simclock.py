@@ -54,6 +54,13 @@ class TimingModel:
     #: the devices' synchronous window length 0x1007 [ns] (0: none): a synchronous PDO whose drawn
     #: send time is later than this after its SYNC is discarded by the device (CiA 301)
     sync_window_ns: int = 0
+    #: the emulator's catch-up after a stall of its own [ns per SYNC of its backlog]: a resumed
+    #: node integrates its plant over every period it missed (one period per queued SYNC, with
+    #: that SYNC's command) before it can sample at the newest SYNC, so its answer leaves this
+    #: long after it resumed, and what the daemon sends meanwhile queues into a next backlog
+    #: (0: the ideal node, which answers at once). Measured (issue 19, session 4): one period of
+    #: the two-chamber plant costs ~70 us of Python on this VM, the frames of a cycle ~20-30 us.
+    node_catch_up_ns: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,6 +99,7 @@ class World:
         self._answer_frames = 0
         self._sync_ns = 0
         self.stalls = 0
+        self.node_busy_ns = 0  #: the node's catch-up time after its stalls, in all [ns]
         # planned stalls, in time order: the daemon's (taken at its next bus call) and the node's
         plan = sorted(stalls, key=lambda st: st.at_ns)
         self._daemon_stalls = [st for st in plan if st.target in ("daemon", "both") and st.point == "recv"]
@@ -120,18 +128,28 @@ class World:
         return False
 
     def _node_resumes(self, t_ns: int) -> None:
-        """A node stall ended at ``t_ns``: it takes what the daemon sent meanwhile, at once."""
+        """A node stall ended at ``t_ns``: it takes what the daemon sent meanwhile, at once, and
+        answers after its catch-up (``TimingModel.node_catch_up_ns`` per queued SYNC), busy until
+        then: what comes meanwhile is its next backlog."""
         inbox, self._node_inbox = self._node_inbox, []
-        self._answer_at_ns = t_ns
+        busy_ns = self.model.node_catch_up_ns * sum(1 for msg, _ in inbox if msg.arbitration_id == self.sync_id)
+        self._answer_at_ns = t_ns + busy_ns
         self._answer_frames = 0
         self.node.serve_backlog(inbox)
+        if busy_ns:
+            self.node_busy_ns += busy_ns
+            self._node_stalls.insert(0, (t_ns, t_ns + busy_ns))
 
-    def _advance(self, t_ns: int) -> None:
+    def _advance(self, t_ns: int, until_frame: bool = False) -> bool:
         """Time passes to ``t_ns``: the node's periodic idle work on the way (none while it is
-        stalled; at a stall's end its backlog)."""
+        stalled; at a stall's end its backlog). ``until_frame``: stop as soon as that work put a
+        frame on its way to the daemon that arrives by ``t_ns`` (a daemon waiting in ``recv``
+        gets it when it arrives, not at the end of its wait); returns True then."""
         node = self.node
         stalls = self._node_stalls
         while True:
+            if until_frame and self._queue and self._queue[0][0] <= t_ns:
+                return True
             next_idle = self._node_idle_ns
             next_end = stalls[0][1] if stalls else None
             if next_end is not None and next_end <= t_ns and next_end <= next_idle:
@@ -147,6 +165,7 @@ class World:
                 node.idle(self.now_ns)
             self._node_idle_ns += MS
         self.now_ns = max(self.now_ns, t_ns)
+        return False
 
     def elapse(self, ns: int) -> None:
         """``ns`` of time pass on the simulated clock (the daemon computing, a silent bus)."""
@@ -217,13 +236,15 @@ class World:
             self.stalls += 1
             self._advance(self.now_ns + int(self.rng.uniform(*self.model.stall_ms) * MS))
         limit = self.now_ns + (int(timeout_s * 1e9) if timeout_s is not None else 10 * MS)
-        if self._queue and self._queue[0][0] <= limit:
-            t, _, msg = heapq.heappop(self._queue)
-            self._advance(t)
-            msg.timestamp = t / 1e9  # its arrival on the simulated clock, as a kernel receive timestamp
-            return msg
-        self._advance(limit)
-        return None
+        # (a frame the node sends while the daemon waits -- at its stall's end, from its idle
+        # work -- is received when it arrives, within the same wait)
+        while not (self._queue and self._queue[0][0] <= limit):
+            if not self._advance(limit, until_frame=True):
+                return None
+        t, _, msg = heapq.heappop(self._queue)
+        self._advance(t)
+        msg.timestamp = t / 1e9  # its arrival on the simulated clock, as a kernel receive timestamp
+        return msg
 
 
 class SimBus(can.BusABC):
