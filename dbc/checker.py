@@ -10,7 +10,15 @@ Every received frame goes through the same steps, in this order:
    wire);
 3. the sequence of the counter the integrity read, when it has one: a repeat is stale, a jump of
    more than ``max_counter_jump`` is rejected (the frame becomes the reference, so a sender that
-   restarted is accepted again from its next frame), the gaps within it are counted as lost;
+   restarted is accepted again from its next frame), the gaps within it are counted as lost --
+   except a *resync*: a sensor node whose alive counter is the counter of the SYNC it answers
+   (``sync_counter`` set by the receiver as it sends each SYNC) and that was silent through
+   more SYNCs than ``max_counter_jump`` allows answers again with the counter of a SYNC the
+   receiver did send since its last accepted frame. Its jump says only that SYNCs went
+   unanswered (the node was stalled; the receiver's sample ages and sensor timeout supervise
+   that, in time), not that frames were lost or that the sequence is broken: accepted, counted
+   in :attr:`resyncs`, neither rejected nor lost. A counter ahead of the newest SYNC sent is a
+   true jump and rejected as before;
 4. every raw signal value within its DBC minimum and maximum (cantools does not range-check).
 
 The check is pure (the receive time is an argument) and never raises: :meth:`FrameChecker.check`
@@ -93,12 +101,18 @@ class FrameChecker:
         ``now_ns`` of the last accepted frame.
     accepted, lost : int
         Frames accepted; frames missing in counter gaps of accepted frames.
+    sync_counter : int | None
+        For a sender whose alive counter is the SYNC's: the counter of the newest SYNC sent (the
+        receiver sets it); None: no resync (see the module docstring).
+    resyncs : int
+        Frames accepted as a resync after the sender left more than ``max_counter_jump - 1``
+        SYNCs unanswered.
     rejected : list[int]
         Rejections counted by reason, indexed by :class:`Reject` value (index 0 unused).
     """
 
     __slots__ = ("codec", "integrity", "max_counter_jump", "check_sequence", "values", "last_accepted_ns",
-                 "accepted", "lost", "rejected", "_last_counter", "_dlc", "_integrity_check", "_modulus")
+                 "accepted", "lost", "rejected", "sync_counter", "resyncs", "_last_counter", "_dlc", "_integrity_check", "_modulus")
 
     def __init__(self, codec: MessageCodec, max_counter_jump: int = 2, check_sequence: bool = True,
                  integrity: Integrity | None = None) -> None:
@@ -120,6 +134,8 @@ class FrameChecker:
         self.accepted = 0
         self.lost = 0
         self.rejected = [0] * (max(Reject) + 1)
+        self.sync_counter: int | None = None
+        self.resyncs = 0
         self._last_counter: int | None = None
 
     def reset(self, counter: int | None = None) -> None:
@@ -157,8 +173,14 @@ class FrameChecker:
                     return Reject.COUNTER_REPEAT
                 self._last_counter = counter  # a jump re-synchronises on this frame
                 if delta > self.max_counter_jump:
-                    return Reject.COUNTER_JUMP
-                self.lost += delta - 1
+                    sync = self.sync_counter
+                    # the answer to a SYNC sent since the last accepted frame: SYNCs went
+                    # unanswered (a stalled node), not frames lost -- a resync
+                    if sync is None or delta > (sync - last) % self._modulus:
+                        return Reject.COUNTER_JUMP
+                    self.resyncs += 1
+                else:
+                    self.lost += delta - 1
             else:
                 self._last_counter = counter
         values = self.codec.decode_checked(data)

@@ -161,6 +161,34 @@ def test_never_raises_on_garbage(contract):
         assert chk.accepted + chk.rejected_total == len(junk) + 300
 
 
+def test_a_sensor_silent_through_syncs_resyncs_on_the_syncs_counter_a_true_jump_is_rejected(contract):
+    """A sensor whose alive counter is the SYNC's (``sync_counter`` set by the receiver): its first
+    answer after a silence of more SYNCs than max_counter_jump allows carries the counter of a
+    SYNC sent since -- a resync (accepted, counted, not lost); a counter ahead of the newest SYNC
+    sent is a true jump (rejected); repeats and short gaps as ever (issue 19)."""
+    enc = contract.message("ENCODER")
+    chk = FrameChecker(enc, max_counter_jump=2)
+    f = _frames(enc, range(15))
+    chk.sync_counter = 3
+    assert chk.check(f[3], 8, 0) == ACCEPTED
+    chk.sync_counter = 12                                  # SYNCs 4..12 went out, unanswered
+    assert chk.check(f[12], 8, 1) == ACCEPTED              # 3 -> 12: the answer to SYNC 12
+    assert (chk.resyncs, chk.lost, chk.rejected_total) == (1, 0, 0)
+    chk.sync_counter = 13
+    assert chk.check(f[12], 8, 2) == Reject.COUNTER_REPEAT
+    chk.sync_counter = 6                                   # 13, 14, 0 .. 6 sent (wraps at 15)
+    assert chk.check(f[5], 8, 3) == ACCEPTED               # 12 -> 5: the answer to SYNC 5, late
+    assert chk.resyncs == 2
+    assert chk.check(f[7], 8, 4) == ACCEPTED               # 5 -> 7: one lost, within the jump
+    assert chk.lost == 1 and chk.resyncs == 2
+    chk.sync_counter = 8
+    assert chk.check(f[12], 8, 5) == Reject.COUNTER_JUMP   # 7 -> 12, ahead of SYNC 8: a true jump
+    assert chk.check(f[13], 8, 6) == ACCEPTED              # the reference moved to 12, as before
+    assert chk.rejected_by_reason() == {"COUNTER_REPEAT": 1, "COUNTER_JUMP": 1}
+    plain = FrameChecker(enc, max_counter_jump=2)          # no sync_counter: every jump rejected
+    assert plain.check(f[3], 8, 0) == ACCEPTED and plain.check(f[12], 8, 1) == Reject.COUNTER_JUMP
+
+
 def test_random_payload_acceptance_matches_residual_probability(contract):
     """P(random payload accepted after a valid frame) = 2**-8 * max_counter_jump / 16."""
     enc = contract.message("ENCODER")                 # all raw values in range: no RANGE rejects

@@ -79,6 +79,11 @@ class FrameIntake:
                 out[ck.codec.name] = reasons
         return out
 
+    def resynced_frames(self) -> dict[str, int]:
+        """Frames accepted as a resync after their sender left SYNCs unanswered, by message
+        (non-zero only; :class:`~hydrarc.dbc.checker.FrameChecker`)."""
+        return {ck.codec.name: ck.resyncs for ck in self.checkers.values() if ck.resyncs}
+
     def lost_frames(self) -> dict[str, int]:
         """Frames lost in counter gaps, by message (non-zero only)."""
         return {ck.codec.name: ck.lost for ck in self.checkers.values() if ck.lost}

@@ -43,7 +43,7 @@ def summary(core: ControlCycle) -> dict:
         "rejected": intake.rejected_by_message(), "max_abs_current_a": st.max_abs_current_a,
         "controller": core.law, "trajectory": TRAJECTORY_NAMES[sup.trajectory],
         "tracking_cycles": st.tracking_cycles, "period_s": core.period_s, "final_window_s": final_window_s,
-        "lost_frames": intake.lost_frames(), "held_cycles": st.held_cycles,
+        "lost_frames": intake.lost_frames(), "resynced_frames": intake.resynced_frames(), "held_cycles": st.held_cycles,
         "withheld_commands": core.ledger.withheld_commands, "late_frames": w.late_frames,
         "stale_frames": w.stale_frames, "status_after_compute": w.status_after_compute,
         "surplus_frames": w.surplus_frames, "duplicate_samples": w.duplicate_samples,

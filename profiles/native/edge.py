@@ -4,7 +4,10 @@
   :func:`status_every_n_sync`-th (SYNC counter 0, 5, 10), ENCODER and PRESSURE every SYNC;
 * a sensor node's alive counter *is* the counter of the SYNC it latched the sample at
   (docs/dbc.md), so the answer to an earlier SYNC that arrives in this cycle's window (delayed
-  past this SYNC) is stale, not this cycle's sample;
+  past this SYNC) is stale, not this cycle's sample; and the first answer after the node left
+  SYNCs unanswered (stalled) carries the counter of a SYNC sent since: a resync of its
+  checker (:class:`~hydrarc.dbc.checker.FrameChecker`), not a COUNTER_JUMP (the silence is the
+  sensor timeout's to judge, in cycles);
 * every frame is checked by its :class:`~hydrarc.dbc.checker.FrameChecker` (DLC, CRC-8, alive
   counter, ranges): a rejection is an E2E error, never a sample;
 * VALVE_CMD carries Enable, FailSafe and the current [A] with its own alive counter, which a
@@ -136,6 +139,9 @@ class NativeEdge(FrameEdge):
     def sync_payload(self, window: SampleWindow) -> bytes:
         counter = self._sync_counter
         window.expect(counter, counter % self._status_every == 0)  # the valve driver answers SYNC 0, 5 and 10
+        # the sensors' alive counter is the SYNC's: their first answer after a silence of their
+        # own (a stalled node) carries the counter of a SYNC sent since -- a resync, not an E2E error
+        self.encoder_checker.sync_counter = self.pressure_checker.sync_counter = counter
         self._sync_counter = next_counter(counter)
         return self.sync_codec.encode(self._sync_row, counter)
 
