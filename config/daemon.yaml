@@ -85,9 +85,11 @@ sensors:
     current_fraction: 0.1       # ... while the command in effect was >= this fraction of current_limit_a
 
 supervisor:
-  sensor_timeout_cycles: 10     # ENCODER/PRESSURE missing longer -> SAFE: as long as the valve waits for a
-                                # command (its 10 ms timeout) and the loop for a cycle (watchdog_s), so that a
-                                # node silent through a host stall below the watchdog is ridden through
+  sensor_timeout_cycles: 12     # ENCODER/PRESSURE missing longer -> SAFE: the loop watchdog (watchdog_s, 10
+                                # cycles) plus the node's first answer after its silence and its catch-up (a
+                                # stalled node answers the newest SYNC only after integrating the periods it
+                                # missed, up to a period late), so a node silent through a stall below the
+                                # watchdog is ridden through (issue 19)
   valve_status_timeout_cycles: 20
   e2e_window_cycles: 1000       # E2E error budget: at most e2e_budget errors in this sliding window
   e2e_budget: 10

@@ -143,10 +143,13 @@ class SupervisorConfig:
 
     # doc=: help texts that nothing reads or shows (the config reference is this source), hence
     # "no mutate" on their own lines; the defaults and bounds beside them are tested.
-    # 10: as long as the valve driver waits for a command and the loop for a cycle (10 ms), so a
-    # node silent through a host stall shorter than the watchdog is ridden through (issue 19)
+    # 12: the loop watchdog's 10 ms plus the first answer of a node after its own silence, which
+    # comes up to a period late (a stalled node integrates the periods it missed before it can
+    # sample at the newest SYNC), plus one for that catch-up: a node silent through a host stall
+    # shorter than the watchdog is ridden through (issue 19); a dead sensor trips 12 ms after its
+    # last sample (2 ms later than with 10)
     sensor_timeout_cycles: int = spec(
-        10, ge=1,
+        12, ge=1,
         doc="ENCODER/PRESSURE older than this -> *_TIMEOUT [cycles]",  # pragma: no mutate
     )
     valve_status_timeout_cycles: int = spec(

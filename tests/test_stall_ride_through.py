@@ -33,6 +33,11 @@ CONTRACT = load_contract()
 #: the measured arrival delays and compute times of harness/simclock.py, no random stalls: the
 #: planned ones are the only ones
 MODEL = TimingModel(stall_rate=0.0)
+#: ... and an emulator that, resumed after a stall of its own, integrates the periods it missed
+#: before it answers (harness/simclock.py ``node_catch_up_ns``): 200 us a queued SYNC, the
+#: measured ~60 us of plant and frame work a period on this VM, three times over for the cold
+#: vCPU right after a host stall and the socket reads of the backlog
+CATCH_UP = TimingModel(stall_rate=0.0, node_catch_up_ns=200_000)
 
 
 def stall_plan(ms: tuple[float, ...], target: str, every_s: float = 0.4, first_s: float = 0.5,
@@ -44,7 +49,7 @@ def stall_plan(ms: tuple[float, ...], target: str, every_s: float = 0.4, first_s
 class NativeRun:
     """Daemon (realtime, config/daemon.yaml) and emulated rig (config/emulator.yaml) on one clock."""
 
-    def __init__(self, stalls: list[Stall], seed: int = 1) -> None:
+    def __init__(self, stalls: list[Stall], seed: int = 1, model: TimingModel = MODEL) -> None:
         d = load_daemon_config(REPO / "config" / "daemon.yaml")
         d = dataclasses.replace(d, loop=dataclasses.replace(d.loop, timing="realtime"),
                                 supervisor=dataclasses.replace(d.supervisor, auto_enable=True))
@@ -53,7 +58,7 @@ class NativeRun:
                                  timing="realtime")
         self.ecfg = e
         m = CONTRACT.message
-        self.world = world = World(MODEL, seed, m("SYNC").frame_id, {m("SYNC").frame_id, m("VALVE_CMD").frame_id},
+        self.world = world = World(model, seed, m("SYNC").frame_id, {m("SYNC").frame_id, m("VALVE_CMD").frame_id},
                                    stalls=stalls)
         world.node = self.node = EmulatorNode(e, SimBus(world, "node"), CONTRACT, clock_ns=world.node_clock)
         self.core = core = fixtures.make_core(d, CONTRACT)
@@ -287,3 +292,101 @@ def test_a_daemon_stall_right_before_a_command_is_ridden_through_up_to_the_valve
         gap = max(b - a for a, b in itertools.pairwise(r.cmd_times))
         assert r.safe_faults == [] and r.node.timeout_events == [], (k, r.states, r.node.timeout_events)
         assert 8.5 * MS < gap < round(r.ecfg.valve_driver.command_timeout_s * 1e9), (k, gap)
+
+
+def emulator_stall_plan(every_ms: int = 250, n: int = 16, first_ms: int = 500) -> list[Stall]:
+    """``n`` emulator stalls of 3 to 9 ms every ``every_ms`` (4 a second: the E2E budget's window
+    holds four of them), each at another phase of the period (n phases 1/n ms apart)."""
+    return [Stall((first_ms + i * every_ms) * MS + (i * MS) // n, (3, 4, 5, 6, 7, 8, 9, 9)[i % 8] * MS, "emulator")
+            for i in range(n)]
+
+
+def test_emulator_stalls_with_the_nodes_catch_up_are_ridden_through_without_e2e_errors():
+    """Issue 19's host-emulator SAFE episodes of the 600-s realtime run (9 of 9: ENCODER_TIMEOUT
+    x7, PRESSURE_TIMEOUT, E2E_BUDGET, some while the emulator's CPU was only 3-8 ms late). From
+    the per-cycle records: the emulator stopped just after a SYNC for ~8 ms; the daemon saw 10
+    cycles without ENCODER and PRESSURE, then its first answers after the silence (a) came a
+    period or more late -- the resumed node integrates every period it missed before it can
+    sample at the newest SYNC, so that answer misses its window and what came meanwhile is its
+    next backlog -- and (b) the first one in a window was rejected as COUNTER_JUMP: the sensors'
+    alive counter is the SYNC's and had jumped by the unanswered SYNCs. 11 cycles without a
+    sample > sensor_timeout_cycles (10): SAFE; and every such stall cost 2 E2E errors, so a few
+    within a second exhausted the budget (10 in 1000 cycles): E2E_BUDGET. Now the first answer
+    after a silence is a resync (its counter is that of a SYNC the daemon sent since), and the
+    sensor timeout is the watchdog's 10 cycles plus the late first answer and its catch-up (12).
+    16 stalls of 3-9 ms, 4 a second, at 16 phases of the period, the node 200 us a queued SYNC
+    behind: never SAFE, no COUNTER_JUMP, no E2E error, one resync per sensor and stall."""
+    plan = emulator_stall_plan()
+    r = NativeRun(plan, model=CATCH_UP)
+    result = r.loop.run(4800)
+    s = r.core.summary()
+    assert result.reason == "duration"
+    assert r.world.node_busy_ns >= 16 * 3 * 200_000  # the node did catch up after every stall
+    assert r.safe_faults == [] and s["state"] == "TRACKING" and s["fault"] == "NONE", (r.states, s)
+    assert s["rejected"] == {}, s
+    assert s["resynced_frames"] == {"ENCODER": 16, "PRESSURE": 16}, s
+    # what E2E still counts: a frame lost in a gap within max_counter_jump -- here the node's
+    # second backlog (the SYNCs that came during its catch-up), of which only the newest is
+    # answered: at most one a sensor and stall, against 2 COUNTER_JUMPs each before
+    lost = s["lost_frames"]
+    assert r.core.intake.e2e_errors == sum(lost.values()) <= 16, lost
+    # the late first answers were counted (stale or late), not used
+    assert s["stale_frames"] + s["late_frames"] > 16
+    assert r.node.timeout_events == []
+
+
+def test_a_dead_sensor_node_still_times_out_after_the_sensor_timeout():
+    """The other side: an emulator that stops for good (here 60 ms, far beyond the watchdog) is
+    ENCODER_TIMEOUT (or PRESSURE_TIMEOUT) SAFE once sensor_timeout_cycles + 1 cycles went without
+    a sample -- the resync does not hide a silence, the timeout judges it."""
+    at = 600 * MS
+    r = NativeRun([Stall(at, 60 * MS, "emulator")], model=CATCH_UP)
+    ages: list[tuple[int, int, int]] = []
+
+    def observe(core):
+        r._observe(core)  # noqa: SLF001
+        ages.append((core.cycle_index, core.inputs.encoder_age_cycles, core.inputs.pressure_age_cycles))
+
+    r.loop.on_cycle = observe
+    r.loop.run(900)
+    timeout = r.dcfg.supervisor.sensor_timeout_cycles
+    assert timeout == 12
+    faults = r.safe_faults
+    assert faults and faults[0] in ("ENCODER_TIMEOUT", "PRESSURE_TIMEOUT"), r.states
+    safe_cycle = next(c for c, st, _ in r.states if st == DaemonState.SAFE)
+    age = {c: max(a, b) for c, a, b in ages}
+    assert age[safe_cycle] == timeout + 1 and age[safe_cycle - 1] == timeout
+    # SAFE well inside the stall: 12-13 ms after the last sample, not after the node came back
+    assert r.world.now_ns >= at + 60 * MS and safe_cycle * MS < at - r.loop._t_origin_ns + 15 * MS + MS  # noqa: SLF001
+
+
+def test_a_true_counter_jump_of_a_sensor_is_still_an_e2e_error_and_latches_the_budget():
+    """A sensor node that answers on time but with its alive counter ahead of the SYNC it answers
+    (a broken counter, a frame from elsewhere), once every 10 cycles: not a resync -- each is a
+    COUNTER_JUMP, an E2E error, and no sample of that cycle (the next, correct answer re-syncs);
+    the 11th within the budget's window (10 in 1000 cycles) is SAFE (E2E_BUDGET), latched."""
+    from hydrarc.dbc.e2e import next_counter
+
+    r = NativeRun([], model=CATCH_UP)
+    enc = CONTRACT.message("ENCODER")
+    sent = r.node._send  # noqa: SLF001
+    jumped: list[int] = []
+
+    def send(msg):
+        if msg.arbitration_id == enc.frame_id and 300 <= r.node.cycles < 420 and r.node.cycles % 10 == 0:
+            values = list(enc.decode(msg.data))
+            counter = values[enc.index("ENCODER_Counter")]
+            for _ in range(3):
+                counter = next_counter(counter)
+            msg = type(msg)(arbitration_id=msg.arbitration_id, is_extended_id=False, dlc=msg.dlc,
+                            data=enc.encode(values, counter))  # re-encoded: a valid CRC
+            jumped.append(r.node.cycles)
+        sent(msg)
+
+    r.node._send = send  # type: ignore[method-assign]  # noqa: SLF001
+    r.loop.run(700)
+    s = r.core.summary()
+    assert len(jumped) == 12
+    assert s["rejected"]["ENCODER"]["COUNTER_JUMP"] == 12, s["rejected"]
+    assert r.safe_faults[:1] == ["E2E_BUDGET"], r.states
+    assert s["state"] == "SAFE" and s["fault"] == "E2E_BUDGET"
