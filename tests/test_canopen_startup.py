@@ -127,6 +127,13 @@ def test_config_rejects_clashing_ids_and_a_short_consumer_time():
         from_mapping(CanopenDevicesConfig, {"valve_heartbeat_consumer_ms": 100})
     with pytest.raises(ConfigError, match="devices_typo|unknown"):
         from_mapping(CanopenDevicesConfig, {"devices_typo": 1})
+    # the valve's TPDO on every n-th SYNC must stay on counter % n == 0 across the counter's wrap
+    with pytest.raises(ConfigError, match=r"valve_status_every_n_sync: must divide sync_counter_overflow") as exc:
+        from_mapping(CanopenDevicesConfig, {"valve_status_every_n_sync": 7})  # 240 % 7 = 2
+    assert "\n" not in str(exc.value) and "240" in str(exc.value)
+    with pytest.raises(ConfigError, match="must divide"):
+        from_mapping(CanopenDevicesConfig, {"valve_status_every_n_sync": 5, "sync_counter_overflow": 12})
+    assert from_mapping(CanopenDevicesConfig, {"valve_status_every_n_sync": 6, "sync_counter_overflow": 12})
 
 
 # --- against the emulated devices ------------------------------------------------------------------

@@ -80,6 +80,11 @@ class CanopenDevicesConfig:
         if not self.pressure_range_min_pa < self.pressure_range_max_pa:
             raise ConfigError("devices.pressure_range_min_pa: must be below pressure_range_max_pa "
                               f"({self.pressure_range_min_pa:g} >= {self.pressure_range_max_pa:g})")
+        if self.sync_counter_overflow % self.valve_status_every_n_sync:
+            # the daemon expects the valve's TPDO where counter % n == 0; across the counter's wrap
+            # (overflow -> 1) that rule only holds when n divides the overflow value
+            raise ConfigError(f"devices.valve_status_every_n_sync: must divide sync_counter_overflow "
+                              f"({self.sync_counter_overflow} is not a multiple of {self.valve_status_every_n_sync})")
         if self.valve_heartbeat_consumer_ms <= self.heartbeat_producer_ms:
             raise ConfigError("devices.valve_heartbeat_consumer_ms: must exceed heartbeat_producer_ms "
                               f"({self.valve_heartbeat_consumer_ms} <= {self.heartbeat_producer_ms})")
