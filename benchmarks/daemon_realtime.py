@@ -118,6 +118,8 @@ def write_configs(out: Path, interface: str, channel: str, args, daemon_cpu: int
         d["operator_can"] = dict(d.get("operator_can") or {}, mode="plain")
     d.setdefault("sensors", {})["velocity_source"] = args.velocity_source
     d.setdefault("controller", {})["law"] = args.controller
+    if args.parameter_set is not None:  # the law's named set (config/daemon.yaml's default: rig)
+        d["controller"].setdefault("params", {})["parameter_set"] = args.parameter_set
     d.setdefault("trajectory", {})["name"] = args.trajectory
     # on-sync (default): the valve applies each command at the next SYNC and the law predicts to
     # it; on-receipt: the command acts on arrival, 0.35-0.9 ms after its SYNC here (compute + the
@@ -1020,6 +1022,9 @@ def main() -> int:
     ap.add_argument("--no-cpu-latency", action="store_true",
                     help="without the daemon's realtime.cpu_latency_us 0 (idle CPUs may halt: slower wake-ups)")
     ap.add_argument("--controller", choices=("arcd", "arcs", "drc", "baseline"), default="arcd")
+    ap.add_argument("--parameter-set", choices=("rig", "r1k", "paper", "rig-residual"), default=None,
+                    help="controller.params.parameter_set (default: config/daemon.yaml's, rig; r1k: the set of "
+                         "issue 8's 2.78e-5 m criterion)")
     ap.add_argument("--trajectory", choices=("sine", "fast-sine", "point-to-point", "hold"), default="sine")
     ap.add_argument("--velocity-source", choices=("encoder", "estimator"), default="encoder")
     ap.add_argument("--emulator-timing", choices=("realtime", "lockstep"), default="realtime",
@@ -1051,7 +1056,7 @@ def main() -> int:
              if interface == "udp_multicast" else f"{interface}/{channel}")
     print(f"# {time.strftime('%Y-%m-%d %H:%M')} {platform.node()}, {os.cpu_count()} CPUs, kernel "
           f"{platform.release()}, Python {platform.python_version()}; load {load0[0]:.2f} {load0[1]:.2f}")
-    print(f"# bus {where}; profile {args.profile}; {args.controller}, {args.trajectory}, "
+    print(f"# bus {where}; profile {args.profile}; {args.controller} ({args.parameter_set or 'rig'}), {args.trajectory}, "
           f"velocity from {args.velocity_source}; "
           f"{args.duration:g} s at 1 kHz, emulator {args.emulator_timing}; placement {args.placement}, "
           f"{'SCHED_OTHER' if args.no_rt else f'SCHED_FIFO daemon {DAEMON_FIFO} / emulator {EMULATOR_FIFO}'}; "
