@@ -42,7 +42,9 @@ sensors:
   spool: {noise_m: 2.0e-7, resolution_m: 2.0e-7, offset_m: 0.0}
 
 valve_driver:
-  command_timeout_s: 0.01       # FAILSAFE when no valid VALVE_CMD for 10 periods (above a PC's worst gap)
+  command_timeout_s: 0.012      # FAILSAFE when no valid VALVE_CMD for 12 periods: the daemon's watchdog_s (10 ms)
+                                # + the longest interval between two commands (2 periods), so a stall below
+                                # the watchdog never fails the valve safe (issue 19)
   max_counter_jump: 2           # one lost command frame tolerated
   failsafe_spool_offset_m: 0.0  # spool position held in FAILSAFE (0: null)
   apply_mode: on-sync           # on-sync: a command takes effect at the next SYNC (CANopen sync RPDO);

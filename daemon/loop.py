@@ -37,7 +37,11 @@ that the cycle grid stays on wall time), and so does a slot whose SYNC would go 
 ``loop.max_start_late_s`` after its deadline (too late for its command to make the next SYNC:
 the loop waits for that one instead of starting a chain of late cycles). A start more than
 ``loop.watchdog_s`` late is a loop
-watchdog miss: the supervisor goes to SAFE (FaultCode WATCHDOG).
+watchdog miss: the fail-safe command goes out at once and the supervisor goes to SAFE (FaultCode
+WATCHDOG). The valve's own command timeout must exceed ``watchdog_s`` by the longest interval
+between two commands (a command leaves after its SYNC, the samples and the compute: up to ~2
+periods apart), else a stall shorter than the watchdog can still fail the valve safe
+(docs/daemon.md, "Host stalls": the emulated valve's 12 ms against the 10 ms watchdog).
 
 systemd: ``READY=1`` once the bus is open and the first complete valid set of samples arrived;
 ``WATCHDOG=1`` from this loop only, after a completed cycle, paced by the notifier (so a stalled
@@ -503,8 +507,13 @@ class DaemonLoop:
                 deadline += skip * period_ns
                 if max_cycles is not None and k >= max_cycles:
                     return True
-                if core.cycles:  # the loop is alive: feed the valve's command timeout now
-                    self._send_command(core.repeat_command())
+                if core.cycles:
+                    # the loop is alive: feed the valve's command timeout now; after a watchdog
+                    # miss command the fail-safe at once instead (SAFE latches at the next
+                    # compute): the valve is in fail-safe at the stall's end at the latest,
+                    # whether or not its own command timeout ran out during the stall
+                    self._send_command(core.failsafe_payload() if late > self.watchdog_ns
+                                       else core.repeat_command())
                 if too_late:
                     continue  # wait for that deadline
             sync_payload = core.begin_cycle(k, deadline)

@@ -33,10 +33,14 @@ class ValveDriverConfig:
 
     # doc=: help texts that nothing reads or shows (the config reference is this source), hence
     # "no mutate" on their own lines; the defaults and bounds beside them are tested.
+    # 12 ms: the daemon's loop watchdog (10 ms) plus the longest interval between two commands
+    # (each leaves after its SYNC, the samples and the compute: up to ~2 periods apart), so that a
+    # daemon stall shorter than the watchdog never fails the valve safe, and every one that does
+    # is a WATCHDOG SAFE too (issue 19, docs/daemon.md "Host stalls")
     command_timeout_s: float = spec(
-        0.01, gt=0.0,
-        doc="FAILSAFE when no valid VALVE_CMD for this long [s] (10 periods: above the worst "  # pragma: no mutate
-            "scheduling gap of a non-RT PC, a stall plus a compute outlier, ~6 ms measured)",  # pragma: no mutate
+        0.012, gt=0.0,
+        doc="FAILSAFE when no valid VALVE_CMD for this long [s] (the daemon's watchdog_s 10 ms "  # pragma: no mutate
+            "+ the longest command interval, 2 periods)",  # pragma: no mutate
     )
     max_counter_jump: int = spec(
         2, ge=1, le=14,

@@ -73,12 +73,15 @@ class NativeRun:
         core.compute = compute  # type: ignore[method-assign]
         self.states: list[tuple[int, DaemonState, FaultCode]] = []  # (cycle, state, fault) at each change
         self.cmd_times: list[int] = []  # when the node received each VALVE_CMD [ns]
+        self.cmd_failsafe: list[bool] = []  # ... and its FailSafe bit
         handle = self.node.handle
-        cmd_id = m("VALVE_CMD").frame_id
+        cmd = m("VALVE_CMD")
+        cmd_id, i_failsafe = cmd.frame_id, cmd.index("VALVE_CMD_FailSafe")
 
         def node_handle(msg, wall_ns, answer=True):
             if msg.arbitration_id == cmd_id:
                 self.cmd_times.append(wall_ns)
+                self.cmd_failsafe.append(cmd.decode(msg.data)[i_failsafe] == 1)
             return handle(msg, wall_ns, answer)
 
         self.node.handle = node_handle  # type: ignore[method-assign]
@@ -143,10 +146,22 @@ def test_stalls_below_the_watchdog_never_reach_safe(target):
     assert r.node.timeout_events == []  # (FAILSAFE at the end: the shutdown's command)
 
 
+def _valve_failsafe_after_last_command(r: NativeRun, start: int, end: int) -> tuple[int, int]:
+    """(the daemon's last command before the stall [ns], when the valve was in fail-safe after
+    it: its own command timeout or the daemon's fail-safe command, whichever came first)."""
+    t0 = r.node._started_wall_ns  # noqa: SLF001 -- emulator time 0 on the shared clock
+    last_cmd = max(t for t in r.cmd_times if t <= start + MS)
+    first_after = next(i for i, t in enumerate(r.cmd_times) if t > last_cmd)
+    failsafe_at = [r.cmd_times[first_after]] if r.cmd_failsafe[first_after] else []
+    failsafe_at += [seen + t0 for seen, last in r.node.timeout_events if last + t0 == last_cmd]
+    return last_cmd, min(failsafe_at)
+
+
 def test_a_daemon_stall_beyond_the_watchdog_is_watchdog_safe_and_the_valve_fails_safe_in_time():
-    """A 12 ms stall of the daemon alone: its next cycle is a watchdog miss -> SAFE (WATCHDOG);
-    the valve driver, not commanded for longer than its command timeout (10 ms), went fail-safe
-    by itself within one of its polls (1 ms) after that timeout."""
+    """A 12 ms stall of the daemon alone: its next cycle is a watchdog miss -> SAFE (WATCHDOG); its
+    first command after the stall is the fail-safe one (not a repeat of the driving command), and
+    the valve, not commanded for longer than its command timeout (12 ms), went fail-safe by itself
+    within one of its polls (1 ms) after that timeout -- during the stall."""
     plan = [Stall(int(0.8e9), 12 * MS, "daemon")]
     r = NativeRun(plan)
     r.loop.run(1500)
@@ -155,17 +170,40 @@ def test_a_daemon_stall_beyond_the_watchdog_is_watchdog_safe_and_the_valve_fails
     start, end = r.world.daemon_stalls_taken[0]
     assert start >= plan[0].at_ns and end == plan[0].at_ns + 12 * MS
     timeout_ns = round(r.ecfg.valve_driver.command_timeout_s * 1e9)
+    assert timeout_ns == 12 * MS
     assert len(r.node.timeout_events) == 1
     seen_ns, last_cmd_ns = r.node.timeout_events[0]
     t0 = r.node._started_wall_ns  # noqa: SLF001 -- emulator time 0 on the shared clock
     last_cmd_wall = last_cmd_ns + t0
     assert last_cmd_wall <= start + MS and last_cmd_wall == max(t for t in r.cmd_times if t <= end)
     assert timeout_ns < seen_ns - last_cmd_ns <= timeout_ns + MS
-    assert seen_ns + t0 < end  # during the stall: the valve did not wait for the daemon
+    first_after = r.cmd_times.index(next(t for t in r.cmd_times if t > end - MS))
+    assert r.cmd_failsafe[first_after] and r.cmd_times[first_after] < end + MS  # at the stall's end
+
+
+@pytest.mark.parametrize("stall_ms", [10.5, 12.0, 15.0])
+def test_daemon_stalls_beyond_the_watchdog_at_any_phase_fail_the_valve_safe_within_its_timeout(stall_ms):
+    """Issue 19's Done-means for ``--stall-ms 12 --stall-target daemon``, at 8 phases of the
+    period (the daemon stopped at its next clock read: in the spin, the sample wait, the compute,
+    before the command): every stall a WATCHDOG SAFE (the first fault), and the valve in fail-safe
+    within its command timeout (12 ms) after the daemon's last command -- by its own timeout, or,
+    for a stall between the watchdog and the valve's timeout, by the daemon's fail-safe command
+    sent at once at the stall's end."""
+    t0 = _origin()
+    timeout_ns = 12 * MS
+    for i in range(8):
+        at = t0 + 700 * MS + (i * MS) // 8
+        r = NativeRun([Stall(at, int(stall_ms * MS), "daemon", point="clock")])
+        r.loop.run(760)
+        assert r.safe_faults[:1] == ["WATCHDOG"], (i, r.states)
+        start, end = r.world.daemon_stalls_taken[0]
+        last_cmd, failsafe_at = _valve_failsafe_after_last_command(r, start, end)
+        assert failsafe_at - last_cmd <= timeout_ns + MS, (i, failsafe_at - last_cmd)  # + one valve poll
 
 
 def test_9_ms_stalls_at_every_phase_of_the_period_are_ridden_through():
-    """9 ms of both processes, at ten phases of the 1 ms period: never SAFE, no valve timeout."""
+    """9 ms of both processes, at ten phases of the 1 ms period (at the daemon's next bus read):
+    never SAFE, no valve timeout."""
     r = NativeRun([Stall(int((0.5 + 0.2 * i) * 1e9) + i * MS // 10, 9 * MS, "both") for i in range(10)])
     r.loop.run(2700)
     assert len(r.world.daemon_stalls_taken) == 10
@@ -273,25 +311,47 @@ def test_stalls_at_any_clock_read_are_ridden_through():
     assert r.node.timeout_events == []
 
 
-def test_a_daemon_stall_right_before_a_command_is_ridden_through_up_to_the_valve_timeout_less_an_interval():
+def test_a_stall_of_both_right_before_a_command_is_ridden_through_up_to_the_watchdog():
     """Issue 19's VALVE_FAILSAFE of ``--stall-ms 3,6,9 --stall-target both``: a 9 ms stall that
-    struck in a compute, just before its command. The valve's gap without commands is then the
-    stall plus the interval since the previous command (a command leaves at its SYNC + the
-    samples' arrival + the compute: 0.6-1.5 ms apart here), so a 10 ms command timeout rides
-    through stalls up to 10 ms less that interval, not up to the loop watchdog's 10 ms: 8.5 ms
-    of the daemon alone at the read right before 8 successive commands -- never SAFE, no valve
-    timeout, the valve's longest command gap under its timeout. (9.2 ms there trips the valve
-    after a 1.47 ms interval: riding every stall < watchdog_s needs a command timeout of
-    watchdog_s + the longest interval.)"""
+    struck in a compute, just before its command. The valve's gap without commands is the stall
+    plus the interval since the previous command (a command leaves at its SYNC + the samples'
+    arrival + the compute: 0.6-1.5 ms apart here, up to 2 periods), so with a command timeout of
+    10 ms -- the watchdog's -- no placement of the command in the cycle rides through every
+    stall below the watchdog (8.5 ms did, 9.2 ms after a 1.47 ms interval did not). The valve's
+    timeout is now the watchdog plus the longest interval (12 ms): 9.9 ms of both processes at
+    the read right before 8 successive commands -- never SAFE, no valve timeout, the valve's
+    longest command gap between 9.9 ms and its timeout."""
     ref = NativeRun([])
     ref.loop.run(560)
     for k in range(500, 508):
-        r = NativeRun([Stall(ref.cmd_times[k], int(8.5 * MS), "daemon", point="clock")])
+        r = NativeRun([Stall(ref.cmd_times[k], int(9.9 * MS), "both", point="clock")])
         r.loop.run(560)
         assert r.world.daemon_stalls_taken[0][0] == ref.cmd_times[k]
         gap = max(b - a for a, b in itertools.pairwise(r.cmd_times))
         assert r.safe_faults == [] and r.node.timeout_events == [], (k, r.states, r.node.timeout_events)
-        assert 8.5 * MS < gap < round(r.ecfg.valve_driver.command_timeout_s * 1e9), (k, gap)
+        assert 9.9 * MS < gap < round(r.ecfg.valve_driver.command_timeout_s * 1e9), (k, gap)
+
+
+def test_the_emulated_valve_times_out_on_a_late_command_even_unpolled():
+    """An independent valve's timer runs whatever happens: a command that arrives more than the
+    command timeout after the last one finds the valve in fail-safe, also when the emulator was
+    stopped with the daemon and polled nothing in between (before: the late command just reset
+    the timer, and the emulator missed a fail-safe a real valve would have made)."""
+    from hydrarc.dbc.enums import ValveState
+    from hydrarc.profiles.native.valve_driver import ValveDriver, ValveDriverConfig
+
+    d = ValveDriver(ValveDriverConfig(apply_mode="on-sync", command_timeout_s=0.012), current_max_a=0.1)
+    for k in range(4):  # the rising edge: Enable 0 then Enable 1, applied at the SYNCs
+        d.on_command(k >= 3, False, 0.01, k * MS + MS // 2)
+        d.on_sync((k + 1) * MS)
+    assert d.state is ValveState.ENABLED
+    d.on_command(True, False, 0.01, 4 * MS + MS // 2 + 12 * MS)  # exactly the timeout: in time
+    d.on_sync(17 * MS)
+    assert d.state is ValveState.ENABLED and d.timeouts == 0
+    late = 4 * MS + MS // 2 + 24 * MS + 1
+    d.on_command(True, False, 0.01, late)  # 12 ms + 1 ns after the last: too late
+    assert d.state is ValveState.FAILSAFE and d.timeouts == 1
+    assert d.timeout_last_valid_ns == 4 * MS + MS // 2 + 12 * MS and d.last_valid_ns == late
 
 
 def emulator_stall_plan(every_ms: int = 250, n: int = 16, first_ms: int = 500) -> list[Stall]:

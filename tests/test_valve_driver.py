@@ -269,7 +269,7 @@ def test_the_events_are_distinct_and_the_defaults_are_the_documented_ones():
     assert len({e.value for e in Event}) == len(Event.__members__) == 7
     cfg = ValveDriverConfig()
     assert (cfg.command_timeout_s, cfg.max_counter_jump, cfg.failsafe_spool_offset_m, cfg.apply_mode) == \
-        (0.01, 2, 0.0, "on-sync")
+        (0.012, 2, 0.0, "on-sync")
     d = vd.ValveDriver()
     assert (d.current_max_a, d.spool_offset_m, d.last_valid_ns, d.fault_bits) == (0.1, 0.0, None, 0)
 

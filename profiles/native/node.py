@@ -334,6 +334,8 @@ class EmulatorNode:
             # (on-sync, a plain command only waits for the next SYNC: nothing to integrate now)
             if reason == ACCEPTED:
                 driver.on_command(bool(v[self._i_enable]), bool(v[self._i_failsafe]), v[self._i_current], now)
+                if driver.timeouts != self._timeouts_seen:  # the gap before this command was too long
+                    self._note_timeout()
             else:
                 driver.on_rejected(reason, now)
 
@@ -386,7 +388,8 @@ class EmulatorNode:
         """The driver went fail-safe on its command timeout: when, and its last valid command."""
         self._timeouts_seen = self.driver.timeouts
         if len(self.timeout_events) < MAX_TIMEOUT_EVENTS:
-            self.timeout_events.append((self.t_ns, self.driver.last_valid_ns or 0))
+            d = self.driver
+            self.timeout_events.append((self.t_ns, d.timeout_last_valid_ns or 0))
 
     def send_heartbeats(self, state: NodeState, wall_s: float) -> None:
         """HB_ENCODER, HB_PRESSURE_NODE, HB_VALVE_DRIVER (the driver reports FAULT when it is)."""

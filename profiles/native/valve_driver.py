@@ -121,7 +121,7 @@ class ValveDriver:
 
     __slots__ = ("config", "current_max_a", "state", "fault_bits", "coil_current_a",
                  "spool_offset_m", "last_valid_ns", "transitions", "timeouts", "_armed", "_timeout_ns",
-                 "on_sync_apply", "_latched", "_latched_enable", "_latched_current_a")
+                 "on_sync_apply", "_latched", "_latched_enable", "_latched_current_a", "timeout_last_valid_ns")
 
     def __init__(self, config: ValveDriverConfig | None = None, current_max_a: float = 0.1) -> None:
         self.config = config if config is not None else ValveDriverConfig()
@@ -132,6 +132,7 @@ class ValveDriver:
         self.coil_current_a = 0.0
         self.spool_offset_m = 0.0
         self.last_valid_ns: int | None = None
+        self.timeout_last_valid_ns: int | None = None  #: the last valid command before the latest timeout
         self.transitions = 0  #: number of state changes (reported in the node's next SYNC answer)
         self.timeouts = 0     #: command timeouts (FAILSAFE, COMMAND_TIMEOUT) so far
         self._armed = False   # last valid command had Enable = 0 (and nothing bad since)
@@ -144,7 +145,13 @@ class ValveDriver:
 
     def on_command(self, enable: bool, failsafe: bool, current_a: float, now_ns: int) -> ValveState:
         """A VALVE_CMD frame that passed the E2E check, received at ``now_ns``. On-sync a
-        command without FailSafe is latched for :meth:`on_sync`; the state is unchanged."""
+        command without FailSafe is latched for :meth:`on_sync`; the state is unchanged.
+
+        The command timeout is checked first, at the command's arrival: a real driver's timer
+        runs whatever happens, so a command that comes after more than ``command_timeout_s``
+        finds the valve in fail-safe already -- also when nothing polled this driver in the gap
+        (the emulator stopped together with the daemon: SIGSTOP of both, a host stall)."""
+        self.poll(now_ns)
         self.last_valid_ns = now_ns
         if self.on_sync_apply and not failsafe:
             self._latched = True
@@ -199,6 +206,7 @@ class ValveDriver:
         self._armed = False
         self._latched = False
         self.timeouts += 1
+        self.timeout_last_valid_ns = self.last_valid_ns  # the last command before the gap (the record's)
         return self._apply(Event.TIMEOUT, ValveFaultBit.COMMAND_TIMEOUT)
 
     def inject_fault(self, bits: int = ValveFaultBit.DRIVER_INTERNAL) -> ValveState:
