@@ -185,16 +185,21 @@ def test_a_daemon_stall_beyond_the_watchdog_is_watchdog_safe_and_the_valve_fails
 def test_daemon_stalls_beyond_the_watchdog_at_any_phase_fail_the_valve_safe_within_its_timeout(stall_ms):
     """Issue 19's Done-means for ``--stall-ms 12 --stall-target daemon``, at 8 phases of the
     period (the daemon stopped at its next clock read: in the spin, the sample wait, the compute,
-    before the command): every stall a WATCHDOG SAFE (the first fault), and the valve in fail-safe
-    within its command timeout (12 ms) after the daemon's last command -- by its own timeout, or,
-    for a stall between the watchdog and the valve's timeout, by the daemon's fail-safe command
-    sent at once at the stall's end."""
+    before the command): every 12 or 15 ms stall a WATCHDOG SAFE (the first fault), and the valve
+    in fail-safe within its command timeout (12 ms) after the daemon's last command -- by its own
+    timeout, or by the daemon's fail-safe command sent at once at the stall's end. A 10.5 ms
+    stall that strikes inside a cycle makes the next start less than 10 ms late: ridden through,
+    and then the valve must not have timed out either (its gap < 12 ms) -- never a valve timeout
+    without a WATCHDOG SAFE."""
     t0 = _origin()
     timeout_ns = 12 * MS
     for i in range(8):
         at = t0 + 700 * MS + (i * MS) // 8
         r = NativeRun([Stall(at, int(stall_ms * MS), "daemon", point="clock")])
         r.loop.run(760)
+        if stall_ms < 11.0 and r.loop.timing.watchdog_misses == 0:
+            assert r.safe_faults == [] and r.node.timeout_events == [], (i, r.states, r.node.timeout_events)
+            continue
         assert r.safe_faults[:1] == ["WATCHDOG"], (i, r.states)
         start, end = r.world.daemon_stalls_taken[0]
         last_cmd, failsafe_at = _valve_failsafe_after_last_command(r, start, end)
