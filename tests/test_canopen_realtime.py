@@ -373,3 +373,23 @@ def test_a_bus_timestamp_off_the_loops_clock_is_not_used():
         assert r.loop.rx_timestamps_used == 0 < r.loop.rx_timestamps_ignored
     finally:
         r.close()
+
+
+def test_emulator_stalls_with_the_nodes_catch_up_are_ridden_through(run_factory):
+    """The CANopen side of issue 19's host-emulator episodes (tests/test_stall_ride_through.py):
+    a resumed node integrates the periods it missed before it samples at the newest SYNC
+    (harness/simclock.py ``node_catch_up_ns``, 200 us a queued SYNC), so its first TPDOs after a
+    stall come late -- here the devices' synchronous window (0x1007) keeps them off the bus, and
+    a TPDO carries no counter to re-synchronise on: only the sensor timeout applies, sized for
+    the watchdog plus that late first answer (12 cycles). 8 emulator stalls of 3-9 ms, 4 a second,
+    at 8 phases of the period: never SAFE, no device fault, no stale sample used."""
+    plan = [Stall((500 + 250 * i) * MS + (i * MS) // 8, (3, 5, 7, 9)[i % 4] * MS, "emulator") for i in range(8)]
+    r = run_factory(TimingModel(stall_rate=0.0, node_catch_up_ns=200_000), 1, stalls=plan)
+    states = []
+    r.loop.on_cycle = lambda core: states.append(core.supervisor.state)
+    result = r.loop.run(2700)
+    s = r.core.summary()
+    assert r.world.node_busy_ns >= 8 * 3 * 200_000
+    assert result.reason == "duration" and s["state"] == "TRACKING" and s["fault"] == "NONE", s
+    assert all(st != st.SAFE for st in states) and s["device_faults"] == {}
+    assert r.node.syncs_superseded >= 2 * (2 + 4 + 6 + 8)
