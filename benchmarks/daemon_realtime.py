@@ -1018,7 +1018,7 @@ def main() -> int:
     ap.add_argument("--watchdog-s", type=float, default=None,
                     help="override the daemon's loop.watchdog_s (default: config/daemon.yaml's, 10 ms)")
     ap.add_argument("--valve-timeout-s", type=float, default=None,
-                    help="override the emulated valve's valve_driver.command_timeout_s (default 10 ms)")
+                    help="override the emulated valve's valve_driver.command_timeout_s (default: config/emulator.yaml's, 12 ms)")
     ap.add_argument("--no-cpu-latency", action="store_true",
                     help="without the daemon's realtime.cpu_latency_us 0 (idle CPUs may halt: slower wake-ups)")
     ap.add_argument("--controller", choices=("arcd", "arcs", "drc", "baseline"), default="arcd")
