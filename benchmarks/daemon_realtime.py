@@ -1018,7 +1018,8 @@ def main() -> int:
     ap.add_argument("--watchdog-s", type=float, default=None,
                     help="override the daemon's loop.watchdog_s (default: config/daemon.yaml's, 10 ms)")
     ap.add_argument("--valve-timeout-s", type=float, default=None,
-                    help="override the emulated valve's valve_driver.command_timeout_s (default: config/emulator.yaml's, 12 ms)")
+                    help="override the emulated valve's valve_driver.command_timeout_s "
+                         "(default: config/emulator.yaml's, 12 ms)")
     ap.add_argument("--no-cpu-latency", action="store_true",
                     help="without the daemon's realtime.cpu_latency_us 0 (idle CPUs may halt: slower wake-ups)")
     ap.add_argument("--controller", choices=("arcd", "arcs", "drc", "baseline"), default="arcd")
@@ -1056,7 +1057,8 @@ def main() -> int:
              if interface == "udp_multicast" else f"{interface}/{channel}")
     print(f"# {time.strftime('%Y-%m-%d %H:%M')} {platform.node()}, {os.cpu_count()} CPUs, kernel "
           f"{platform.release()}, Python {platform.python_version()}; load {load0[0]:.2f} {load0[1]:.2f}")
-    print(f"# bus {where}; profile {args.profile}; {args.controller} ({args.parameter_set or 'rig'}), {args.trajectory}, "
+    print(f"# bus {where}; profile {args.profile}; {args.controller} ({args.parameter_set or 'rig'}), "
+          f"{args.trajectory}, "
           f"velocity from {args.velocity_source}; "
           f"{args.duration:g} s at 1 kHz, emulator {args.emulator_timing}; placement {args.placement}, "
           f"{'SCHED_OTHER' if args.no_rt else f'SCHED_FIFO daemon {DAEMON_FIFO} / emulator {EMULATOR_FIFO}'}; "
