@@ -112,7 +112,8 @@ class FrameChecker:
     """
 
     __slots__ = ("codec", "integrity", "max_counter_jump", "check_sequence", "values", "last_accepted_ns",
-                 "accepted", "lost", "rejected", "sync_counter", "resyncs", "_last_counter", "_dlc", "_integrity_check", "_modulus")
+                 "accepted", "lost", "rejected", "sync_counter", "resyncs", "_last_counter", "_dlc",
+                 "_integrity_check", "_modulus")
 
     def __init__(self, codec: MessageCodec, max_counter_jump: int = 2, check_sequence: bool = True,
                  integrity: Integrity | None = None) -> None:
