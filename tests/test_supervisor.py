@@ -420,7 +420,7 @@ def test_the_config_defaults_are_the_documented_ones():
     c = SupervisorConfig()
     assert (c.sensor_timeout_cycles, c.valve_status_timeout_cycles, c.e2e_window_cycles, c.e2e_budget,
             c.position_min_m, c.position_max_m, c.pressure_max_pa, c.supply_min_pa, c.enable_low_cycles,
-            c.valve_enable_grace_cycles, c.auto_enable) == (10, 20, 1000, 10, -0.17, 0.17, 13.5e6, 6.0e6, 3, 25, False)
+            c.valve_enable_grace_cycles, c.auto_enable) == (12, 20, 1000, 10, -0.17, 0.17, 13.5e6, 6.0e6, 3, 25, False)
 
 
 @pytest.mark.parametrize("key, bad, bound, good, others", [

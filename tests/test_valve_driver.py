@@ -129,7 +129,7 @@ def test_timeout_also_from_disabled_but_not_before_any_command():
     d.timeout()
     assert d.state is ValveState.INIT and d.fault_bits == 0
     d.on_command(False, False, 0.0, 0)
-    d.poll(11 * MS)  # beyond the default 10 ms command timeout
+    d.poll(13 * MS)  # beyond the default 12 ms command timeout
     assert d.state is ValveState.FAILSAFE and d.fault_bits == ValveFaultBit.COMMAND_TIMEOUT
 
 
