@@ -350,13 +350,14 @@ def test_the_emulated_valve_times_out_on_a_late_command_even_unpolled():
         d.on_command(k >= 3, False, 0.01, k * MS + MS // 2)
         d.on_sync((k + 1) * MS)
     assert d.state is ValveState.ENABLED
-    d.on_command(True, False, 0.01, 4 * MS + MS // 2 + 12 * MS)  # exactly the timeout: in time
-    d.on_sync(17 * MS)
+    last = 3 * MS + MS // 2
+    d.on_command(True, False, 0.01, last + 12 * MS)  # exactly the timeout after the last: in time
+    d.on_sync(16 * MS)
     assert d.state is ValveState.ENABLED and d.timeouts == 0
-    late = 4 * MS + MS // 2 + 24 * MS + 1
+    late = last + 24 * MS + 1
     d.on_command(True, False, 0.01, late)  # 12 ms + 1 ns after the last: too late
     assert d.state is ValveState.FAILSAFE and d.timeouts == 1
-    assert d.timeout_last_valid_ns == 4 * MS + MS // 2 + 12 * MS and d.last_valid_ns == late
+    assert d.timeout_last_valid_ns == last + 12 * MS and d.last_valid_ns == late
 
 
 def emulator_stall_plan(every_ms: int = 250, n: int = 16, first_ms: int = 500) -> list[Stall]:
