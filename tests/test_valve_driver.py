@@ -129,7 +129,7 @@ def test_timeout_also_from_disabled_but_not_before_any_command():
     d.timeout()
     assert d.state is ValveState.INIT and d.fault_bits == 0
     d.on_command(False, False, 0.0, 0)
-    d.poll(11 * MS)  # beyond the default 10 ms command timeout
+    d.poll(13 * MS)  # beyond the default 12 ms command timeout
     assert d.state is ValveState.FAILSAFE and d.fault_bits == ValveFaultBit.COMMAND_TIMEOUT
 
 
@@ -269,7 +269,7 @@ def test_the_events_are_distinct_and_the_defaults_are_the_documented_ones():
     assert len({e.value for e in Event}) == len(Event.__members__) == 7
     cfg = ValveDriverConfig()
     assert (cfg.command_timeout_s, cfg.max_counter_jump, cfg.failsafe_spool_offset_m, cfg.apply_mode) == \
-        (0.01, 2, 0.0, "on-sync")
+        (0.012, 2, 0.0, "on-sync")
     d = vd.ValveDriver()
     assert (d.current_max_a, d.spool_offset_m, d.last_valid_ns, d.fault_bits) == (0.1, 0.0, None, 0)
 
