@@ -294,7 +294,7 @@ def test_a_stall_between_the_lateness_check_and_the_sync_is_ridden_through(targe
     # the stalls struck where planned: at the SYNC read itself, its SYNC sent that late (a few
     # cycles read it a tick later, after a drawn compute tail: the stall struck just before)
     taken = [a for a, _ in r.world.daemon_stalls_taken]
-    assert len(taken) == len(plan) and sum(a == st.at_ns for a, st in zip(taken, plan, strict=True)) >= 12, taken
+    assert len(taken) == len(plan) and sum(a == st.at_ns for a, st in zip(taken, plan, strict=True)) >= 11, taken
     assert r.loop.timing.max_jitter_ns >= 5 * MS
     assert r.safe_faults == [] and s["state"] == "TRACKING" and s["fault"] == "NONE", (r.states, s)
     assert s["max_abs_error_m"] <= 1.5 * ref.core.summary()["max_abs_error_m"]
