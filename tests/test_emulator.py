@@ -352,6 +352,11 @@ def test_run_loop_heartbeats_and_clean_stop():
                                         is_extended_id=False))
             k += 1
             time.sleep(0.001)
+        # let the node answer every SYNC before it is told to stop: on a loaded machine its thread
+        # may lag the sends (seen: 243 of 250), which is scheduling, not the behaviour under test
+        deadline = time.monotonic() + 30.0
+        while node.cycles < k and time.monotonic() < deadline:
+            time.sleep(0.001)
         stop.set()
         thread.join(timeout=5)
         assert not thread.is_alive()
