@@ -197,8 +197,11 @@ def test_reset_after_safe_needs_an_operator_and_re_engages():
     for k in range(15, 22):
         run_cycle(core, rig, k, encoder=False)
     assert core.supervisor.state == DaemonState.SAFE
-    run_cycle(core, rig, 22)  # the first encoder frame after the dropout: a counter jump (rejected)
-    assert core.intake.rejected_by_message()["ENCODER"] == {"COUNTER_JUMP": 1}
+    # the first encoder frame after the dropout answers the newest SYNC: a resync (issue 19), not a
+    # COUNTER_JUMP -- the SYNCs it left unanswered were all sent by the daemon
+    run_cycle(core, rig, 22)
+    assert "ENCODER" not in core.intake.rejected_by_message()
+    assert core.intake.resynced_frames().get("ENCODER") == 1
     k = 23
     run_cycle(core, rig, k, [rig.encoder(), rig.pressure(), rig.status(), rig.operator(OperatorCommand.RESET)])
     assert core.supervisor.state == DaemonState.READY
